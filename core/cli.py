@@ -1,0 +1,203 @@
+"""The ``stribeck`` command line. Every subcommand takes ``--json`` and then prints one JSON
+object on stdout; errors are one line on stderr and exit status 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from core.errors import StribeckError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, no usage dump
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _weights(spec: str):
+    from core.network.model import PAPER_WEIGHTS, load_weights
+
+    if spec == "paper":
+        return PAPER_WEIGHTS
+    if spec == "trained":
+        from core.experiments.identify import identify
+        from core.experiments.train import train
+
+        return train(identify(), baselines=False).lm.weights
+    return load_weights(spec)
+
+
+def _emit(args, doc: dict, text: str) -> None:
+    print(json.dumps(doc) if args.json else text)
+
+
+def cmd_identify(args) -> None:
+    from core.experiments.identify import identify
+
+    r = identify()
+    doc = r.to_json()
+    if args.out:
+        Path(args.out).write_text(json.dumps(doc, indent=1))
+    _emit(
+        args,
+        doc,
+        f"{r.pairs} pairs over {r.duration_s:.1f} s simulated, max |x| {r.max_abs_x_m:.3f} m, "
+        f"breakaway {r.stiction_current_A[0]:.4f} / {r.stiction_current_A[1]:.4f} A"
+        + (f"; written to {args.out}" if args.out else ""),
+    )
+
+
+def _load_identification(path: str):
+    import numpy as np
+
+    from core.errors import DataError
+    from core.network.lm import TrainingData
+
+    try:
+        doc = json.loads(Path(path).read_text())
+        w = np.concatenate([np.asarray(doc["omega_rps"], float), np.asarray(doc.get("stiction_omega_rps", []), float)])
+        i = np.concatenate([np.asarray(doc["current_A"], float), np.asarray(doc.get("stiction_current_A", []), float)])
+    except OSError as exc:
+        raise DataError(f"cannot read identification file {path}: {exc.strerror}") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DataError(f"identification file {path} is malformed (need omega_rps and current_A): {exc}") from None
+    return TrainingData(w, i)
+
+
+def cmd_train(args) -> None:
+    from core.experiments.identify import identify
+    from core.experiments.train import train
+
+    data = _load_identification(args.data) if args.data else identify()
+    t = train(data, baselines=not args.no_baselines, progress=not args.json)
+    doc = t.to_json()
+    if args.out:
+        from core.network.model import weights_to_json
+
+        Path(args.out).write_text(json.dumps(weights_to_json(t.lm.weights), indent=1))
+    W1, W2 = doc["W1"], doc["W2"]
+    _emit(
+        args,
+        doc,
+        f"LM: {doc['epochs']} epochs to within 1 % of final SSE {doc['final_sse']:.3e} A^2 "
+        f"({doc['epochs_run']} run: {doc['stop_reason']})\nW1 = {W1}\nW2 = {W2}",
+    )
+
+
+def cmd_track(args) -> None:
+    from dataclasses import replace
+
+    from core.experiments.track import track
+    from core.params import GAIN_SETS
+
+    gains = GAIN_SETS[args.gains][args.controller]
+    overrides = {k: getattr(args, k) for k in ("kp", "ki", "kd", "kv", "n") if getattr(args, k) is not None}
+    try:
+        gains = replace(gains, **overrides)
+    except TypeError:
+        raise StribeckError(f"gains {sorted(overrides)} do not all belong to controller {args.controller}") from None
+    r = track(args.controller, gains, _weights(args.weights), cycles=args.cycles)
+    doc = {
+        "controller": args.controller,
+        "gains": args.gains,
+        "weights": args.weights,
+        "mean_rms_rps": r.mean_rms_rps,
+        "cycle_rms_rps": r.cycle_rms_rps.tolist(),
+        "cycles": args.cycles,
+    }
+    _emit(
+        args,
+        doc,
+        f"{args.controller} ({args.gains} gains): mean RMS {r.mean_rms_rps:.3f} rps over {args.cycles} cycles",
+    )
+
+
+def cmd_table1(args) -> None:
+    from core.experiments.table1 import format_table1, table1
+
+    t = table1(baselines=not args.no_baselines, progress=not args.json)
+    doc = t.to_json()
+    if args.plot:
+        from core import plots
+        from core.network.model import PAPER_WEIGHTS
+
+        d = Path(args.plot)
+        d.mkdir(parents=True, exist_ok=True)
+        files = [
+            plots.friction_curve(d / "fig5_friction_curve.png", t.identification, t.training.lm.weights, PAPER_WEIGHTS)
+        ]
+        for gs in ("sim", "exp"):
+            files.append(
+                plots.tracking(
+                    d / f"fig10_tracking_{gs}.png",
+                    t.runs[gs]["pid"],
+                    t.runs[gs]["nfl"],
+                    f"PID vs NFL (trained network), {gs} gains",
+                )
+            )
+        doc["plots"] = [str(f) for f in files]
+    _emit(args, doc, format_table1(doc) + ("\nplots: " + ", ".join(doc["plots"]) if args.plot else ""))
+
+
+def cmd_bench(args) -> None:
+    from core.bench import bench, format_bench
+
+    d = bench(quick=args.quick)
+    _emit(args, d, format_bench(d))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="stribeck", description="Simulated robot drive with friction and neural friction compensation.")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+
+    def add(name, fn, help_):
+        s = sub.add_parser(name, help=help_, description=help_)
+        s.add_argument("--json", action="store_true", help="print one JSON object")
+        s.set_defaults(fn=fn)
+        return s
+
+    s = add("identify", cmd_identify, "constant-velocity sweep: 136 velocity-current pairs + stiction points")
+    s.add_argument("--out", metavar="FILE", help="write the pairs as JSON (input of `train --data`)")
+    s = add("train", cmd_train, "train the friction network with Levenberg-Marquardt")
+    s.add_argument("--data", metavar="FILE", help="identification JSON from `identify --out` (default: identify now)")
+    s.add_argument("--out", metavar="FILE", help="write the trained weights as JSON (W1, W2, mask)")
+    s.add_argument("--no-baselines", action="store_true", help="skip the LBFGS and Adam comparison")
+    s = add("track", cmd_track, "track 12 sin(2.5 t) rps and report the RMS error per cycle")
+    s.add_argument("--controller", choices=("pid", "nfl"), required=True)
+    s.add_argument("--gains", choices=("sim", "exp"), default="sim", help="the paper's simulation or experiment gains")
+    s.add_argument("--weights", default="paper", help="paper | trained | FILE (JSON with W1 and W2)")
+    s.add_argument("--cycles", type=int, default=20)
+    for g, unit in (
+        ("kp", "pid: A/rps, nfl: 1/s^2"),
+        ("ki", "A/rev"),
+        ("kd", "A*s/rps"),
+        ("kv", "1/s"),
+        ("n", "rad/s"),
+    ):
+        s.add_argument(f"--{g}", type=float, help=f"override gain {g} [{unit}]")
+    s = add("table1", cmd_table1, "identify -> train -> track: the paper's Table 1 beside ours")
+    s.add_argument("--plot", metavar="DIR", help="write Fig. 5 and Fig. 10 as PNG into DIR")
+    s.add_argument("--no-baselines", action="store_true", help="skip the LBFGS and Adam comparison")
+    s = add("bench", cmd_bench, "time the closed loop headless against plain Python and python-control")
+    s.add_argument("--quick", action="store_true", help="fewer repeats and shorter baselines")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "cycles", 1) is not None and getattr(args, "cycles", 1) < 1:
+        print("stribeck: error: --cycles must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        args.fn(args)
+    except StribeckError as exc:
+        print(f"stribeck: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

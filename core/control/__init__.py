@@ -1,0 +1,13 @@
+"""Controllers: one file each, a gains dataclass plus a pure compiled step.
+
+Kinds (the names of ``shared/RIG.md``): ``open_loop``, ``pi``, ``pid``, ``nfl``.
+Each step is a function of explicit state; the state lives with the caller
+(:class:`core.loop.ClosedLoop`), never inside the controller.
+"""
+
+from core.control.gains import GAIN_RANGES, GAIN_UNITS, NFLGains, PIDGains, PIGains
+
+CONTROLLERS = ("open_loop", "pi", "pid", "nfl")
+KIND = {name: i for i, name in enumerate(CONTROLLERS)}
+
+__all__ = ["CONTROLLERS", "GAIN_RANGES", "GAIN_UNITS", "KIND", "NFLGains", "PIDGains", "PIGains"]

@@ -1,0 +1,59 @@
+"""Tracking: the chosen controller follows 12 sin(2.5 t) [rps]; RMS velocity error per
+trajectory cycle, averaged over 20 cycles (the paper's criterion)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.loop import ClosedLoop, LoopConfig
+from core.network.model import PAPER_WEIGHTS
+from core.params import GAIN_SETS, NOMINAL_FRICTION, NOMINAL_RIG, TRACK_CYCLES, NetworkWeights
+from core.reference import PAPER_REFERENCE, Sine
+from core.trace import Trace
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    cycle_rms_rps: np.ndarray
+    """RMS of omega_ref - omega over each cycle [rps]"""
+    trace: Trace
+
+    @property
+    def mean_rms_rps(self) -> float:
+        """mean of the cycle RMS values [rps]"""
+        return float(np.mean(self.cycle_rms_rps))
+
+
+def cycle_rms(trace: Trace, period_s: float, cycles: int | None = None) -> np.ndarray:
+    """RMS velocity error [rps] of each full cycle [k*T, (k+1)*T) in ``trace``."""
+    idx = np.floor(trace["t"] / period_s).astype(np.int64)
+    n = int(idx.max()) + 1 if cycles is None else cycles
+    e2 = trace["error"] ** 2
+    sums = np.bincount(idx, weights=e2, minlength=n)[:n]
+    counts = np.bincount(idx, minlength=n)[:n]
+    return np.sqrt(sums / counts)
+
+
+def track(
+    controller: str = "nfl",
+    gains=None,
+    weights: NetworkWeights = PAPER_WEIGHTS,
+    *,
+    gain_set: str = "sim",
+    cycles: int = TRACK_CYCLES,
+    reference: Sine = PAPER_REFERENCE,
+    rig=NOMINAL_RIG,
+    friction=NOMINAL_FRICTION,
+) -> TrackResult:
+    """Run ``cycles`` periods of ``reference`` from rest at theta = 0 and score them.
+    ``gains`` default to the ``gain_set`` (sim or exp) of ``controller``."""
+    gains = GAIN_SETS[gain_set][controller] if gains is None else gains
+    loop = ClosedLoop(
+        LoopConfig(controller=controller, gains=gains, weights=weights, reference=reference, rig=rig, friction=friction)
+    )
+    n = math.ceil(cycles * reference.period_s / rig.dt_s)
+    tr = loop.run(n)
+    return TrackResult(cycle_rms(tr, reference.period_s, cycles), tr)

@@ -1,0 +1,230 @@
+"""The closed loop (rig + controller + network), stepped in blocks.
+
+Why numba: one step is a few dozen floating-point operations with branches (Karnopp,
+clamp, anti-windup) and a dependency from each step to the next, so it cannot be
+vectorised over time; the interpreter spends ~10 us per step on it, numba's compiled
+block about 50 ns. The kernel is compiled once and cached on disk (``cache=True``).
+
+:func:`run_block` is pure apart from writing its outputs and the caller's state vectors;
+:class:`ClosedLoop` holds that state between blocks so a server can pace, record and
+change parameters between two blocks.  ``run_block.py_func`` is the same loop, interpreted:
+the plain-Python baseline of ``stribeck bench`` and an oracle in the tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from core.control import KIND, NFLGains, PIDGains, PIGains
+from core.control.nfl import nfl_step
+from core.control.open_loop import open_loop_step
+from core.control.pi import pi_step
+from core.control.pid import pid_step
+from core.errors import ParameterError
+from core.friction import FrictionModel
+from core.network.model import PAPER_WEIGHTS, f_hat
+from core.params import GAIN_SETS, IDENTIFY_PI_GAINS, NOMINAL_FRICTION, NOMINAL_RIG, NetworkWeights, RigParams
+from core.reference import (
+    PAPER_REFERENCE,
+    R_SINE,
+    SINE_RESYNC_STEPS,
+    reference_at,
+    sine_from_phasor,
+    sine_phasor_exact,
+)
+from core.rig import P_DT, plant_vector, rig_step
+from core.trace import Trace
+
+# controller parameter vector
+C_KP, C_KI, C_KD, C_N, C_KV, C_JHAT, C_IMAX = range(7)
+# state vector x: theta [rev], omega [rps], omega one step earlier [rps]
+X_THETA, X_OMEGA, X_OMEGA_PREV = range(3)
+# controller state: integral [A], derivative filter [A]
+S_INTEG, S_FILT = range(2)
+# rows of the block output
+OUT_THETA, OUT_OMEGA, OUT_U, OUT_FHAT, OUT_FRICTION, OUT_OMEGA_REF, OUT_THETA_REF = range(7)
+OPEN_LOOP, PI, PID, NFL = KIND["open_loop"], KIND["pi"], KIND["pid"], KIND["nfl"]
+
+
+@njit(cache=True)
+def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rs, u_ref, out):
+    """Step ``out.shape[1]`` samples from step number ``k0`` (time k0*dt [s]).
+
+    Sample k of ``out`` holds the state at k, the reference and the command u_k computed
+    from them; ``x``, ``cs`` and the sine phasor ``rs`` are advanced in place to the state
+    after the block.
+
+    The sine reference is evaluated by rotating its phasor one step at a time (four
+    multiplies instead of a sin and a cos, which were 40 % of the loop's cost). The phasor
+    is set exactly at the first step and at every multiple of SINE_RESYNC_STEPS, so rounding
+    stays below 1e-13 and the trajectory does not depend on how the run is cut into blocks.
+    """
+    # Parameters into tuples (registers): LLVM cannot prove that the arrays do not alias
+    # ``out`` and would reload them on every step otherwise.
+    plant = (plant[0], plant[1], plant[2], plant[3])
+    fp = (fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7])
+    cp = (cp[0], cp[1], cp[2], cp[3], cp[4], cp[5], cp[6])
+    W1 = ((W1[0, 0], W1[0, 1]), (W1[1, 0], W1[1, 1]), (W1[2, 0], W1[2, 1]))
+    W2 = (W2[0], W2[1], W2[2])
+    rp = (rp[0], rp[1], rp[2], rp[3])
+    dt = plant[P_DT]
+    theta, omega, omega_prev = x[0], x[1], x[2]
+    integ, filt = cs[0], cs[1]
+    ph_s, ph_c, started = rs[0], rs[1], rs[2]
+    rot_c, rot_s = math.cos(rp[1] * dt), math.sin(rp[1] * dt)
+    sync = k0 % SINE_RESYNC_STEPS
+    for k in range(out.shape[1]):
+        if rkind == R_SINE:
+            if sync == 0 or started == 0.0:
+                ph_s, ph_c = sine_phasor_exact(rp, k0 + k, dt)
+                started = 1.0
+            w_ref, dw_ref, th_ref = sine_from_phasor(rp, ph_s, ph_c)
+            ph_s, ph_c = ph_s * rot_c + ph_c * rot_s, ph_c * rot_c - ph_s * rot_s
+            sync += 1
+            if sync == SINE_RESYNC_STEPS:
+                sync = 0
+        else:
+            w_ref, dw_ref, th_ref = reference_at(rkind, rp, (k0 + k) * dt)
+        fh = f_hat(omega, omega_prev, W1, W2)
+        e = w_ref - omega
+        if ckind == 3:
+            u = nfl_step(e, th_ref - theta, dw_ref, fh, cp[0], cp[4], cp[5], cp[6])
+        elif ckind == 2:
+            u, integ, filt = pid_step(e, integ, filt, cp[0], cp[1], cp[2], cp[3], cp[6], dt)
+        elif ckind == 1:
+            u, integ = pi_step(e, integ, cp[0], cp[1], cp[6], dt)
+        else:
+            u = open_loop_step(u_ref[k], cp[6])
+        theta_n, omega_n, fr = rig_step(theta, omega, u, fp, plant)
+        out[0, k] = theta
+        out[1, k] = omega
+        out[2, k] = u
+        out[3, k] = fh
+        out[4, k] = fr
+        out[5, k] = w_ref
+        out[6, k] = th_ref
+        omega_prev = omega
+        theta, omega = theta_n, omega_n
+    x[0], x[1], x[2] = theta, omega, omega_prev
+    cs[0], cs[1] = integ, filt
+    rs[0], rs[1], rs[2] = ph_s, ph_c, started
+
+
+_GAIN_TYPES = {"pi": PIGains, "pid": PIDGains, "nfl": NFLGains}
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Everything that defines the closed loop; change it between blocks with ``replace``."""
+
+    controller: str = "nfl"
+    """open_loop, pi, pid or nfl"""
+    gains: PIDGains | PIGains | NFLGains | None = None
+    """gains of ``controller``; None = its defaults (paper-sim for pid/nfl, the identification PI)"""
+    weights: NetworkWeights = field(default_factory=lambda: PAPER_WEIGHTS)
+    reference: object = PAPER_REFERENCE
+    """a reference of :mod:`core.reference` (``kernel_params()`` -> kind, vector)"""
+    rig: RigParams = NOMINAL_RIG
+    friction: FrictionModel = NOMINAL_FRICTION
+    J_hat_A_per_rps2: float | None = None
+    """NFL's inertia estimate [A per rps/s]; None = the rig's J'"""
+
+    def __post_init__(self) -> None:
+        if self.controller not in KIND:
+            raise ParameterError(f"unknown controller {self.controller!r}; choose one of {', '.join(KIND)}")
+        want = _GAIN_TYPES.get(self.controller)
+        if self.gains is None and want is not None:
+            default = IDENTIFY_PI_GAINS if self.controller == "pi" else GAIN_SETS["sim"][self.controller]
+            object.__setattr__(self, "gains", default)
+        if want is not None and not isinstance(self.gains, want):
+            raise ParameterError(f"controller {self.controller} needs {want.__name__}, got {type(self.gains).__name__}")
+
+    def controller_vector(self) -> np.ndarray:
+        cp = np.zeros(7)
+        g = self.gains
+        if isinstance(g, (PIDGains, PIGains)):
+            cp[C_KP], cp[C_KI] = g.kp, g.ki
+        if isinstance(g, PIDGains):
+            cp[C_KD], cp[C_N] = g.kd, g.n
+        if isinstance(g, NFLGains):
+            cp[C_KP], cp[C_KV] = g.kp, g.kv
+        cp[C_JHAT] = self.rig.J_prime_A_per_rps2 if self.J_hat_A_per_rps2 is None else self.J_hat_A_per_rps2
+        cp[C_IMAX] = self.rig.i_max_A
+        return cp
+
+
+class ClosedLoop:
+    """Owner of one closed loop's state. Not thread-safe: one thread steps it."""
+
+    def __init__(self, config: LoopConfig, theta0_rev: float = 0.0) -> None:
+        self.x = np.array([theta0_rev, 0.0, 0.0])
+        self.cs = np.zeros(2)
+        self.k = 0
+        """steps taken; simulated time is k * dt [s]"""
+        self.configure(config)
+
+    def configure(self, config: LoopConfig, reset_controller: bool | None = None) -> None:
+        """Apply a new configuration; the controller's state is reset when the controller changes."""
+        old = getattr(self, "config", None)
+        if reset_controller or (reset_controller is None and old is not None and old.controller != config.controller):
+            self.cs[:] = 0.0
+        self.config = config
+        self._plant = plant_vector(config.rig)
+        self._fp = config.friction.kernel_params()
+        self._cp = config.controller_vector()
+        self._kind = KIND[config.controller]
+        self._W1 = np.ascontiguousarray(config.weights.W1 * config.weights.mask)
+        self._W2 = np.ascontiguousarray(config.weights.W2, dtype=float)
+        self._rkind, self._rp = config.reference.kernel_params()
+        self._rs = np.zeros(3)  # sine phasor: sin, cos, started (0/1)
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.config.rig.dt_s
+
+    def run(self, n_steps: int, u_ref_A: np.ndarray | float = 0.0, *, kernel=run_block) -> Trace:
+        """Step ``n_steps`` samples and return them as a :class:`Trace`.
+
+        ``u_ref_A`` [A] is the open-loop current reference (scalar or one value per step).
+        ``kernel=run_block.py_func`` runs the same loop in the interpreter.
+        """
+        u_ref = np.ascontiguousarray(np.broadcast_to(np.asarray(u_ref_A, dtype=float), (n_steps,)))
+        out = np.empty((7, n_steps))
+        kernel(
+            self.k,
+            self.x,
+            self.cs,
+            self._plant,
+            self._fp,
+            self._kind,
+            self._cp,
+            self._W1,
+            self._W2,
+            self._rkind,
+            self._rp,
+            self._rs,
+            u_ref,
+            out,
+        )
+        t = (self.k + np.arange(n_steps)) * self.config.rig.dt_s
+        self.k += n_steps
+        w_ref = out[OUT_OMEGA_REF]
+        return Trace(
+            {
+                "t": t,
+                "omega_ref": w_ref,
+                "theta_ref": out[OUT_THETA_REF],
+                "omega": out[OUT_OMEGA],
+                "theta": out[OUT_THETA],
+                "x": out[OUT_THETA] * self.config.rig.travel_m_per_rev,
+                "u": out[OUT_U],
+                "friction_hat": out[OUT_FHAT],
+                "friction": out[OUT_FRICTION],
+                "error": w_ref - out[OUT_OMEGA],
+            },
+            {"controller": self.config.controller},
+        )

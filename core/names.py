@@ -1,0 +1,19 @@
+"""Well-known names of ``shared/RIG.md``, in one place: signals with units, modes, references."""
+
+SIGNAL_UNITS: dict[str, str] = {
+    "t": "s",
+    "u": "A",
+    "omega": "rps",
+    "omega_ref": "rps",
+    "theta": "rev",
+    "theta_ref": "rev",
+    "x": "m",
+    "i": "A",
+    "friction_hat": "A",
+    "error": "rps",
+    "friction": "A",  # the simulated rig's true friction, for checks (not a sensor)
+}
+
+MODES = ("idle", "identify", "train", "track")
+REFERENCES = ("paper", "sine", "constant", "step")
+GAIN_SET_NAMES = {"sim": "paper-sim", "exp": "paper-exp"}

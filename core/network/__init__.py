@@ -1,0 +1,1 @@
+"""The dedicated friction network and its training."""

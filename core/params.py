@@ -1,0 +1,133 @@
+"""The rig's datasheet (``shared/RIG.md``) as frozen dataclasses: the one place for its values.
+
+Every number the project uses about the rig, its controllers and its experiments lives here.
+Values the datasheet does not fix are the project's choices; each says why next to it.
+A variant (a payload change, a stand-in unit) is ``dataclasses.replace(NOMINAL_RIG, ...)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from core.control.gains import NFLGains, PIDGains, PIGains
+from core.friction import Tustin
+
+
+@dataclass(frozen=True)
+class RigParams:
+    """Mechanics, drive and simulation settings of the nominal rig."""
+
+    k_t_Nm_per_A: float = 0.05
+    """motor torque constant [N*m/A]"""
+    J_rotor_kgm2: float = 0.5e-7
+    """rotor + gears inertia at the motor shaft [kg*m^2]"""
+    J_carriage_kgm2: float = 3.5e-7
+    """carriage inertia reflected to the motor shaft [kg*m^2]"""
+    gear_ratio: float = 6.0
+    """motor : drum [-]"""
+    drum_radius_m: float = 0.006
+    """[m]"""
+    carriage_mass_kg: float = 0.35
+    """[kg]"""
+    stroke_m: float = 0.15
+    """hard end stops at +-stroke [m]"""
+    i_max_A: float = 1.5
+    """amplifier current limit [A]"""
+    dt_s: float = 1e-4
+    """fixed step of plant and controller [s] (10 kHz)"""
+    karnopp_band_rps: float = 1e-3
+    """Karnopp zero-velocity band [rps]"""
+
+    @property
+    def J_kgm2(self) -> float:
+        """total inertia at the motor shaft [kg*m^2]"""
+        return self.J_rotor_kgm2 + self.J_carriage_kgm2
+
+    @property
+    def J_prime_A_per_rps2(self) -> float:
+        """inertia in controller units, J*2*pi/k_t [A per rps/s] (5.03e-5 nominal)"""
+        return self.J_kgm2 * 2.0 * math.pi / self.k_t_Nm_per_A
+
+    @property
+    def travel_m_per_rev(self) -> float:
+        """carriage travel per motor revolution, 2*pi*r_d/n_g [m/rev]"""
+        return 2.0 * math.pi * self.drum_radius_m / self.gear_ratio
+
+    @property
+    def stroke_rev(self) -> float:
+        """end stop position in motor revolutions [rev] (23.9 nominal)"""
+        return self.stroke_m / self.travel_m_per_rev
+
+
+NOMINAL_RIG = RigParams()
+
+NOMINAL_FRICTION = Tustin(F_S_A=0.110, F_C_A=0.092, omega_s_rps=0.32, F_v_A_per_rps=0.00123)
+"""the "sim" friction model, values read off the paper's network (eq. 3.8)"""
+
+GAIN_SETS: dict[str, dict[str, object]] = {
+    "sim": {"pid": PIDGains(kp=0.01, ki=0.07, kd=0.005, n=100.0), "nfl": NFLGains(kp=1000.0, kv=500.0)},
+    "exp": {"pid": PIDGains(kp=0.005, ki=0.04, kd=0.001, n=100.0), "nfl": NFLGains(kp=600.0, kv=250.0)},
+}
+"""the paper's simulation and experiment gains (parameter sets ``paper-sim`` and ``paper-exp``)"""
+
+IDENTIFY_PI_GAINS = PIGains(kp=0.2, ki=10.0)
+"""Project's choice. kp = 0.2 A/rps outweighs the steepest negative slope of the Stribeck
+curve (about 0.05 A/rps near 0.23 rps), so slow holds do not stick-slip; kp*dt/J' = 0.4 keeps
+the Euler loop well damped; ki/kp = 50 rad/s settles a hold in about 0.1 s."""
+
+
+@dataclass(frozen=True)
+class NetworkWeights:
+    """Weights of the dedicated friction network (Fig. 2). Rows: Stribeck, viscous, sign
+    neuron; columns: inputs omega_k, omega_{k-1} [rps]. Output in [A]."""
+
+    W1: np.ndarray
+    """3x2 input weights [1/rps]"""
+    W2: np.ndarray
+    """3 output weights [A]"""
+    mask: np.ndarray = field(default_factory=lambda: PAPER_MASK.copy())
+    """3x2 of 0/1: which input weights exist (the pruning)"""
+
+
+PAPER_MASK = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+"""Fig. 2: Stribeck and viscous neurons read omega_k, the sign neuron omega_{k-1}"""
+
+PAPER_W1 = np.array([[3.12, 0.0], [0.0006, 0.0], [0.0, 11308.0]])
+PAPER_W2 = np.array([-0.018, 2.05, 0.11])
+"""eq. (3.8)"""
+
+
+@dataclass(frozen=True)
+class IdentifyPlan:
+    """The identification sweep (constant-velocity holds) and the stiction ramps."""
+
+    n_speeds: int = 68
+    """speeds per direction: 68 x 2 = 136 pairs"""
+    speed_min_rps: float = 0.05
+    speed_max_rps: float = 15.0
+    hold_max_s: float = 2.0
+    """Project's choice: long enough for the PI to settle and average (>= 1 s at low speed)."""
+    hold_travel_rev: float = 17.0
+    """Project's choice: one hold moves at most this far [rev] (0.107 m), so an alternating
+    +/- pair never leaves the +-23.9 rev stroke."""
+    settle_fraction: float = 0.5
+    """the first half of a hold is the transient; the current is averaged over the rest"""
+    rest_s: float = 0.2
+    """zero current between ramps, so the carriage is at rest before each one [s]"""
+    ramp_rate_A_per_s: float = 0.05
+    """stiction ramp slope [A/s]: 5e-6 A per step, the breakaway resolution"""
+    motion_threshold_rps: float = 0.0
+    """the ramp has broken away at the first sample whose |omega| exceeds this [rps]: on the
+    nominal rig any motion (inside the Karnopp band a breakaway starts at ~1e-5 rps)"""
+    ramp_max_s: float = 5.0
+    """a ramp that has not broken away by then (0.25 A) gives up [s]"""
+
+
+IDENTIFY_PLAN = IdentifyPlan()
+
+TRACK_AMPLITUDE_RPS = 12.0
+TRACK_FREQUENCY_RAD_S = 2.5
+TRACK_CYCLES = 20

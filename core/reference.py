@@ -1,0 +1,144 @@
+"""Velocity references: omega_d(t) [rps], its derivative [rps/s] and theta_d = integral of
+omega_d from t = 0 [rev], all analytic.
+
+Each reference is a frozen dataclass with ``kernel_params()`` -> (kind, float64[4]) read by the
+compiled loop (:func:`reference_at`), so the loop evaluates it per step without a numpy
+pass; ``sample(t)`` evaluates the same compiled formula over an array of times [s].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from core.errors import ParameterError
+from core.params import TRACK_AMPLITUDE_RPS, TRACK_FREQUENCY_RAD_S
+
+R_SINE, R_CONSTANT, R_STEP = 1, 2, 3
+
+
+@njit(cache=True)
+def reference_at(kind, rp, t):
+    """(omega_d [rps], d omega_d/dt [rps/s], theta_d [rev]) at time ``t`` [s]."""
+    if kind == 1:
+        a, f = rp[0], rp[1]
+        s, c = math.sin(f * t), math.cos(f * t)
+        return a * s, a * f * c, (a / f) * (1.0 - c)
+    if kind == 2:
+        return rp[0], 0.0, rp[0] * t
+    if t >= rp[1]:
+        return rp[0], 0.0, rp[0] * (t - rp[1])
+    return 0.0, 0.0, 0.0
+
+
+SINE_RESYNC_STEPS = 1000
+
+
+@njit(cache=True)
+def sine_from_phasor(rp, s, c):
+    """The sine reference from its phasor (s, c) = (sin, cos) of f*t:
+    (omega_d [rps], d omega_d/dt [rps/s], theta_d [rev])."""
+    a, f = rp[0], rp[1]
+    return a * s, a * f * c, (a / f) * (1.0 - c)
+
+
+@njit(cache=True)
+def sine_phasor_exact(rp, k, dt):
+    """(sin, cos) of f*t at step ``k`` (t = k*dt [s]), from sin and cos themselves."""
+    ph = rp[1] * (k * dt)
+    return math.sin(ph), math.cos(ph)
+
+
+@njit(cache=True)
+def _sample(kind, rp, t):
+    n = t.shape[0]
+    w, dw, th = np.empty(n), np.empty(n), np.empty(n)
+    for k in range(n):
+        w[k], dw[k], th[k] = reference_at(kind, rp, t[k])
+    return w, dw, th
+
+
+def _finite(obj, *names) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise ParameterError(f"reference {n} must be a finite number, got {v!r}")
+        if abs(v) > 1e4:
+            raise ParameterError(f"reference {n}={v} out of range (|value| <= 1e4)")
+
+
+class _Reference:
+    def kernel_params(self) -> tuple[int, np.ndarray]:
+        raise NotImplementedError
+
+    def sample(self, t_s):
+        """(omega_d [rps], d omega_d/dt [rps/s], theta_d [rev]) at the times ``t_s`` [s]."""
+        kind, rp = self.kernel_params()
+        return _sample(kind, rp, np.ascontiguousarray(t_s, dtype=float))
+
+
+@dataclass(frozen=True)
+class Sine(_Reference):
+    """omega_d = amplitude * sin(frequency * t)."""
+
+    amplitude_rps: float = TRACK_AMPLITUDE_RPS
+    frequency_rad_s: float = TRACK_FREQUENCY_RAD_S
+
+    def __post_init__(self) -> None:
+        _finite(self, "amplitude_rps", "frequency_rad_s")
+        if self.frequency_rad_s <= 0:
+            raise ParameterError("sine frequency_rad_s must be > 0")
+
+    @property
+    def period_s(self) -> float:
+        return 2.0 * math.pi / self.frequency_rad_s
+
+    def kernel_params(self):
+        return R_SINE, np.array([self.amplitude_rps, self.frequency_rad_s, 0.0, 0.0])
+
+
+PAPER_REFERENCE = Sine()
+"""the paper's 12 sin(2.5 t) [rps]"""
+
+
+@dataclass(frozen=True)
+class Constant(_Reference):
+    value_rps: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite(self, "value_rps")
+
+    def kernel_params(self):
+        return R_CONSTANT, np.array([self.value_rps, 0.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Step(_Reference):
+    """0 before ``at_s``, ``value_rps`` from then on (the derivative's impulse is left out)."""
+
+    value_rps: float = 1.0
+    at_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite(self, "value_rps", "at_s")
+
+    def kernel_params(self):
+        return R_STEP, np.array([self.value_rps, self.at_s, 0.0, 0.0])
+
+
+def make_reference(kind: str, **kw):
+    """Reference by its name in ``shared/RIG.md``: paper, sine, constant, step."""
+    if kind == "paper":
+        if kw:
+            raise ParameterError("the paper reference takes no settings")
+        return PAPER_REFERENCE
+    cls = {"sine": Sine, "constant": Constant, "step": Step}.get(kind)
+    if cls is None:
+        raise ParameterError(f"unknown reference {kind!r}; choose paper, sine, constant or step")
+    try:
+        return cls(**kw)
+    except TypeError as exc:
+        raise ParameterError(f"reference {kind}: {exc}") from None

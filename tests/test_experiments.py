@@ -1,0 +1,64 @@
+import numpy as np
+import pytest
+
+from core.errors import DataError
+from core.experiments.identify import identify
+from core.experiments.train import train
+from core.network.model import forward
+from core.params import NOMINAL_FRICTION, NOMINAL_RIG
+
+F_C = NOMINAL_FRICTION.F_C_A
+REFERENCE = {("sim", "pid"): 4.87, ("sim", "nfl_paper"): 0.76, ("exp", "pid"): 6.24, ("exp", "nfl_paper"): 1.94}
+
+
+def test_identification_136_pairs_inside_the_stroke(t1):
+    ident = t1.identification
+    assert ident.pairs == 136
+    assert np.sum(ident.omega_rps > 0) == 68 and np.sum(ident.omega_rps < 0) == 68
+    assert ident.max_abs_x_m < NOMINAL_RIG.stroke_m
+    assert abs(ident.omega_rps).min() == pytest.approx(0.05, rel=1e-3)
+    assert abs(ident.omega_rps).max() == pytest.approx(15.0, rel=1e-3)
+    # on the nominal rig the settled holds sit on the friction curve
+    assert np.max(np.abs(ident.current_A - NOMINAL_FRICTION.force_A(ident.omega_rps))) < 1e-6
+    # breakaway within one ramp step (5e-6 A) above the static level, each direction
+    assert ident.stiction_current_A[0] == pytest.approx(NOMINAL_FRICTION.F_S_A, abs=2e-5)
+    assert ident.stiction_current_A[1] == pytest.approx(-NOMINAL_FRICTION.F_S_A, abs=2e-5)
+
+
+@pytest.mark.parametrize(("gain_set", "run"), list(REFERENCE))
+def test_reference_figures_with_paper_weights(t1, gain_set, run):
+    assert t1.runs[gain_set][run].mean_rms_rps == pytest.approx(REFERENCE[gain_set, run], rel=0.10)
+
+
+def test_trained_friction_curve_close_to_nominal(t1):
+    w = np.concatenate([np.geomspace(0.05, 15, 500), -np.geomspace(0.05, 15, 500)])
+    err = forward(t1.training.lm.weights, w, w) - NOMINAL_FRICTION.force_A(w)
+    assert np.sqrt(np.mean(err**2)) < 0.03 * F_C
+
+
+def test_trained_network_tracks_like_the_paper_weights(t1):
+    for gs in ("sim", "exp"):
+        assert t1.runs[gs]["nfl"].mean_rms_rps <= 1.2 * t1.runs[gs]["nfl_paper"].mean_rms_rps
+
+
+def test_improvement_and_epochs(t1):
+    doc = t1.to_json()
+    assert doc["sim"]["improvement"] >= 0.726
+    assert doc["sim"]["improvement"] == pytest.approx(1 - doc["sim"]["nfl_rms_rps"] / doc["sim"]["pid_rms_rps"])
+    assert doc["training"]["epochs"] <= 236
+    assert doc["identification"]["pairs"] == 136
+    assert np.all(np.asarray(doc["training"]["W1"])[[0, 1, 2], [1, 1, 0]] == 0.0)
+
+
+def test_train_without_identification_is_a_clear_error():
+    with pytest.raises(DataError, match="identify"):
+        train(None)
+
+
+def test_baselines_run_on_the_same_data():
+    tr = train(identify(), baseline_max_epochs=30)
+    assert set(tr.baselines) == {"lbfgs", "adam"}
+    for b in tr.baselines.values():
+        assert b.epochs_run <= 30 and np.isfinite(b.final_sse)
+        # LM's SSE is the target; in 30 epochs neither first-order method gets there
+        assert b.final_sse > tr.lm.final_sse

@@ -1,0 +1,1 @@
+"""The viser COCKPIT panel: filled by the panel issue."""
