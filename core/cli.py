@@ -149,6 +149,19 @@ def cmd_bench(args) -> None:
     _emit(args, d, format_bench(d))
 
 
+def cmd_bench_server(args) -> None:
+    from server.bench import bench_server, format_bench_server
+
+    d = bench_server(seconds=args.seconds)
+    _emit(args, d, format_bench_server(d))
+
+
+def cmd_serve(args) -> None:
+    from server.main import serve
+
+    serve(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stribeck", description="Simulated robot drive with friction and neural friction compensation.")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -183,6 +196,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-baselines", action="store_true", help="skip the LBFGS and Adam comparison")
     s = add("bench", cmd_bench, "time the closed loop headless against plain Python and python-control")
     s.add_argument("--quick", action="store_true", help="fewer repeats and shorter baselines")
+    s = add("serve", cmd_serve, "run the rig in real time behind the REST/websocket API (and the panel)")
+    s.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    s.add_argument("--port", type=int, default=8000, help="API port")
+    s.add_argument("--panel-port", type=int, default=8080, help="panel port")
+    s.add_argument("--no-panel", action="store_true", help="API only")
+    s.add_argument("--token", help="commands need this token (or set STRIBECK_TOKEN)")
+    s.add_argument("--recordings", default="recordings", help="folder for captures")
+    s.add_argument("--paramsets", default="paramsets", help="folder for saved parameter sets")
+    s.add_argument("--speed", choices=("1", "10", "max"), default="1", help="x1, x10 or as fast as possible")
+    s = add("bench-server", cmd_bench_server, "lateness, round trip and frame rate with 1 and 10 websocket clients")
+    s.add_argument("--seconds", type=float, default=10.0, help="length of each phase [s] (10 = the lateness window)")
     return p
 
 

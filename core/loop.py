@@ -50,9 +50,12 @@ OUT_THETA, OUT_OMEGA, OUT_U, OUT_FHAT, OUT_FRICTION, OUT_OMEGA_REF, OUT_THETA_RE
 OPEN_LOOP, PI, PID, NFL = KIND["open_loop"], KIND["pi"], KIND["pid"], KIND["nfl"]
 
 
-@njit(cache=True)
-def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rs, u_ref, out):
+@njit(cache=True, nogil=True)
+def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rs, rk0, rth0, u_ref, out):
     """Step ``out.shape[1]`` samples from step number ``k0`` (time k0*dt [s]).
+
+    The reference runs on its own clock: at step k it reads time (k - rk0)*dt [s] and its
+    angle is offset by ``rth0`` [rev], so a reference can start at any step and position.
 
     Sample k of ``out`` holds the state at k, the reference and the command u_k computed
     from them; ``x``, ``cs`` and the sine phasor ``rs`` are advanced in place to the state
@@ -76,11 +79,11 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rs, u_ref, out
     integ, filt = cs[0], cs[1]
     ph_s, ph_c, started = rs[0], rs[1], rs[2]
     rot_c, rot_s = math.cos(rp[1] * dt), math.sin(rp[1] * dt)
-    sync = k0 % SINE_RESYNC_STEPS
+    sync = (k0 - rk0) % SINE_RESYNC_STEPS
     for k in range(out.shape[1]):
         if rkind == R_SINE:
             if sync == 0 or started == 0.0:
-                ph_s, ph_c = sine_phasor_exact(rp, k0 + k, dt)
+                ph_s, ph_c = sine_phasor_exact(rp, k0 + k - rk0, dt)
                 started = 1.0
             w_ref, dw_ref, th_ref = sine_from_phasor(rp, ph_s, ph_c)
             ph_s, ph_c = ph_s * rot_c + ph_c * rot_s, ph_c * rot_c - ph_s * rot_s
@@ -88,7 +91,8 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rs, u_ref, out
             if sync == SINE_RESYNC_STEPS:
                 sync = 0
         else:
-            w_ref, dw_ref, th_ref = reference_at(rkind, rp, (k0 + k) * dt)
+            w_ref, dw_ref, th_ref = reference_at(rkind, rp, (k0 + k - rk0) * dt)
+        th_ref += rth0
         fh = f_hat(omega, omega_prev, W1, W2)
         e = w_ref - omega
         if ckind == 3:
@@ -165,7 +169,16 @@ class ClosedLoop:
         self.cs = np.zeros(2)
         self.k = 0
         """steps taken; simulated time is k * dt [s]"""
+        self.ref_k0 = 0
+        """step at which the reference's clock reads 0"""
+        self.ref_theta0_rev = theta0_rev
+        """angle added to the reference's theta_d [rev]"""
         self.configure(config)
+
+    def restart_reference(self) -> None:
+        """Start the reference now, from the present angle (its t = 0, theta_d = theta)."""
+        self.ref_k0, self.ref_theta0_rev = self.k, float(self.x[0])
+        self._rs[:] = 0.0
 
     def configure(self, config: LoopConfig, reset_controller: bool | None = None) -> None:
         """Apply a new configuration; the controller's state is reset when the controller changes."""
@@ -179,8 +192,9 @@ class ClosedLoop:
         self._kind = KIND[config.controller]
         self._W1 = np.ascontiguousarray(config.weights.W1 * config.weights.mask)
         self._W2 = np.ascontiguousarray(config.weights.W2, dtype=float)
-        self._rkind, self._rp = config.reference.kernel_params()
-        self._rs = np.zeros(3)  # sine phasor: sin, cos, started (0/1)
+        if old is None or old.reference != config.reference:
+            self._rkind, self._rp = config.reference.kernel_params()
+            self._rs = np.zeros(3)  # sine phasor: sin, cos, started (0/1)
 
     @property
     def t_s(self) -> float:
@@ -207,6 +221,8 @@ class ClosedLoop:
             self._rkind,
             self._rp,
             self._rs,
+            self.ref_k0,
+            self.ref_theta0_rev,
             u_ref,
             out,
         )

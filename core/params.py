@@ -131,3 +131,37 @@ IDENTIFY_PLAN = IdentifyPlan()
 TRACK_AMPLITUDE_RPS = 12.0
 TRACK_FREQUENCY_RAD_S = 2.5
 TRACK_CYCLES = 20
+
+
+@dataclass(frozen=True)
+class TripLimits:
+    """Protective trips of the server's loop: each is a safe stop (current zero, mode idle)."""
+
+    overspeed_rps: float = 30.0
+    """|omega| above this trips at once [rps]"""
+    following_error_rps: float = 8.0
+    """|omega_ref - omega| above this ... [rps]"""
+    following_error_s: float = 0.5
+    """... for longer than this trips [s]"""
+    saturation_s: float = 2.0
+    """current at the clamp for longer than this trips [s]"""
+    travel_limit_m: float = 0.14
+    """soft travel limit, |x| beyond it trips [m]; the hard stops are at +-0.15 m"""
+
+
+TRIP_LIMITS = TripLimits()
+
+
+@dataclass(frozen=True)
+class HomeParams:
+    """`home`: a P position loop around the PI velocity loop, slow and gentle."""
+
+    speed_rps: float = 2.0
+    """largest homing velocity [rps]"""
+    gain_per_s: float = 2.0
+    """omega_ref = -gain * theta, limited to speed [1/s]"""
+    done_rev: float = 0.01
+    """home when |theta| is below this [rev] (63 um at the carriage)"""
+
+
+HOME = HomeParams()

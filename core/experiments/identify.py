@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from core.experiments.home import home_procedure
 from core.loop import ClosedLoop, LoopConfig
 from core.network.lm import TrainingData
 from core.params import IDENTIFY_PI_GAINS, IDENTIFY_PLAN, NOMINAL_FRICTION, NOMINAL_RIG, IdentifyPlan
@@ -71,6 +72,22 @@ def hold_steps(speed_rps: float, plan: IdentifyPlan, dt_s: float) -> int:
     return round(min(plan.hold_max_s, plan.hold_travel_rev / speed_rps) / dt_s)
 
 
+def planned_duration_s(plan: IdentifyPlan = IDENTIFY_PLAN, dt_s: float = NOMINAL_RIG.dt_s) -> float:
+    """Expected simulated length of the identification [s] (the ramps' length is estimated
+    from the nominal static level), for a progress display."""
+    holds = sum(2 * hold_steps(s, plan, dt_s) for s in speeds(plan)) * dt_s
+    ramps = 2 * min(plan.ramp_max_s, NOMINAL_FRICTION.F_S_A / plan.ramp_rate_A_per_s)
+    return holds + 4 * plan.rest_s + ramps
+
+
+def _collect(gen: Generator[Trace, None, object]) -> Generator[Trace, None, list[Trace]]:
+    out = []
+    for tr in gen:
+        out.append(tr)
+        yield tr
+    return out
+
+
 def _run(loop: ClosedLoop, n: int, block: int, u_A: float = 0.0) -> Generator[Trace, None, list[Trace]]:
     out = []
     while n > 0:
@@ -92,11 +109,14 @@ def identify_procedure(
         loop = ClosedLoop(
             LoopConfig(controller="pi", gains=IDENTIFY_PI_GAINS, rig=NOMINAL_RIG, friction=NOMINAL_FRICTION)
         )
+    t_start = loop.t_s
+    max_x = 0.0
+    # start from the middle of the stroke: the sweep is planned around x = 0
+    for tr in (yield from _collect(home_procedure(loop, block_steps=50))):
+        max_x = max(max_x, float(np.abs(tr["x"]).max()))
     base = replace(loop.config, controller="pi", gains=IDENTIFY_PI_GAINS)
     loop.configure(base, reset_controller=True)
     dt = base.rig.dt_s
-    t_start = loop.t_s
-    max_x = 0.0
     w_ref, w_meas, i_meas = [], [], []
     for speed in speeds(plan):
         # alternate the order, starting towards the middle of the stroke, so the pair nets out

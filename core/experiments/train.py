@@ -38,6 +38,7 @@ def train(
     baselines: bool = True,
     progress: bool = False,
     baseline_max_epochs: int = 5000,
+    on_epoch=None,
 ) -> Training:
     """Levenberg-Marquardt from the heuristic start; then LBFGS and Adam from the same start
     until they reach 1.01 x LM's final SSE (or give up after ``baseline_max_epochs``)."""
@@ -47,7 +48,7 @@ def train(
     if not np.isfinite(data.current_A).all():
         raise DataError("identification data has non-finite currents (a stiction ramp never broke away?)")
     init = heuristic_init(data.omega_rps, data.current_A)
-    lm = train_lm(data, init, progress=progress)
+    lm = train_lm(data, init, progress=progress, on_epoch=on_epoch)
     base = {}
     if baselines:
         target = 1.01 * lm.final_sse

@@ -77,11 +77,14 @@ def train_lm(
     rel_tol: float = 1e-6,
     patience: int = 3,
     progress: bool = False,
+    on_epoch=None,
 ) -> TrainResult:
     """Train on ``data`` from ``init`` (default: :func:`heuristic_init`).
 
     Stops when the SSE has fallen by less than ``rel_tol`` (relative) for ``patience``
     epochs in a row, when no step lowers it even at ``mu_max``, or at ``max_epochs``.
+    ``on_epoch(epoch, sse)`` is called after each epoch (a progress display; it may raise to
+    cancel the training).
     """
     t0 = time.perf_counter()
     w = init if init is not None else heuristic_init(data.omega_rps, data.current_A)
@@ -119,6 +122,8 @@ def train_lm(
         res.sse_per_epoch.append(e)
         bar.update(1)
         bar.set_postfix(sse=f"{e:.3e}")
+        if on_epoch is not None:
+            on_epoch(len(res.sse_per_epoch) - 1, e)
         calm = calm + 1 if improvement < rel_tol else 0
         if calm >= patience:
             res.stop_reason = f"SSE change below {rel_tol:g} for {patience} epochs"

@@ -1,0 +1,375 @@
+"""The FastAPI application: REST under /api, frames and commands on /ws, docs at /docs.
+
+Handlers never touch the simulation: they validate (pydantic, :mod:`server.commands`), put
+the command on the loop thread's queue and await its answer. The lifespan owns the loop
+thread. All websocket tasks run on the event loop thread, as does the envelope cache.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import json
+import logging
+import math
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import urlsplit
+
+from fastapi import Depends, FastAPI, HTTPException, Query, Request, WebSocket
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import ValidationError
+from starlette.websockets import WebSocketDisconnect
+
+from core.errors import DataError, StribeckError
+from server import commands as cm
+from server.frames import FRAME_SIGNALS, EnvelopeCache, frame_signals
+from server.hub import Hub
+from server.live import LiveSettings
+from server.loop_thread import CommandError, LoopThread
+from server.paramsets import ParamSets, diff
+
+log = logging.getLogger("stribeck.api")
+
+MAX_BODY_BYTES = 64 * 1024
+MAX_WS_MESSAGE_BYTES = 64 * 1024
+CLIENT_QUEUE_FRAMES = 8
+SEND_TIMEOUT_S = 10.0
+LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+
+
+@dataclass
+class ServeConfig:
+    host: str = "127.0.0.1"
+    port: int = 8000
+    token: str | None = None
+    speed: str = "1"
+    recordings: Path = Path("recordings")
+    paramsets: Path = Path("paramsets")
+    allowed_origins: tuple[str, ...] = ()
+    """extra origins (scheme://host:port) allowed on the websocket, beyond loopback and host"""
+
+
+@dataclass
+class ClientStats:
+    id: int
+    rate_hz: float
+    can_command: bool
+    frames_sent: int = 0
+    frames_dropped: int = 0
+    blocks_lost: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class BodyLimit:
+    """ASGI middleware: refuse request bodies over ``limit`` bytes with 413, declared or streamed."""
+
+    def __init__(self, app, limit: int = MAX_BODY_BYTES) -> None:
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        declared = dict(scope.get("headers") or []).get(b"content-length")
+        if declared is not None and (not declared.isdigit() or int(declared) > self.limit):
+            return await JSONResponse({"detail": f"request body over {self.limit} bytes"}, 413)(scope, receive, send)
+        seen = 0
+
+        async def limited():
+            nonlocal seen
+            msg = await receive()
+            seen += len(msg.get("body", b""))
+            if seen > self.limit:
+                raise HTTPException(413, f"request body over {self.limit} bytes")
+            return msg
+
+        return await self.app(scope, limited, send)
+
+
+def create_app(cfg: ServeConfig) -> FastAPI:
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        hub = Hub()
+        lt = LoopThread(hub, LiveSettings(speed=cfg.speed))
+        lt.start()
+        while hub.seq == 0 and lt.is_alive():  # the first block (loads the compiled loop) is in
+            await asyncio.sleep(0.01)
+        app.state.hub, app.state.loop, app.state.clients = hub, lt, {}
+        try:
+            yield
+        finally:
+            lt.shutdown()
+
+    app = FastAPI(
+        title="stribeck",
+        summary="Real-time simulated robot drive: live gains, identification, training, tracking.",
+        lifespan=lifespan,
+    )
+    app.add_middleware(BodyLimit)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI's own handler echoes the input, which fails on NaN; say what and where only
+        errors = [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")} for e in exc.errors()]
+        return JSONResponse({"detail": errors}, status_code=422)
+
+    sets = ParamSets(cfg.paramsets)
+    cache = EnvelopeCache()
+
+    def authorized(header: str | None) -> bool:
+        if not cfg.token:
+            return True
+        return header is not None and hmac.compare_digest(header.encode(), f"Bearer {cfg.token}".encode())
+
+    def require_token(request: Request) -> None:
+        if not authorized(request.headers.get("authorization")):
+            raise HTTPException(401, "this server needs a token for commands: Authorization: Bearer <token>")
+
+    async def run(request: Request | None, command, lt: LoopThread | None = None) -> dict:
+        lt = lt or request.app.state.loop
+        try:
+            applied = await asyncio.wait_for(asyncio.wrap_future(lt.submit(command)), 10.0)
+        except CommandError as exc:
+            raise HTTPException(409, str(exc)) from None
+        except TimeoutError:
+            raise HTTPException(503, "the loop did not answer in 10 s") from None
+        return {"applied_at_s": applied.applied_at_s, **applied.detail}
+
+    def state_with_clients(app_: FastAPI) -> dict:
+        st = dict(app_.state.hub.state())
+        st["clients"] = [
+            {"id": c.id, "rate_hz": c.rate_hz, "frames_sent": c.frames_sent, "frames_dropped": c.frames_dropped}
+            for c in app_.state.clients.values()
+        ]
+        return st
+
+    auth = [Depends(require_token)]
+
+    @app.get("/api/state", summary="Mode, time, loop figures, latest signals, tracking RMS, trip, error")
+    async def get_state(request: Request) -> dict:
+        return state_with_clients(request.app)
+
+    @app.get("/api/params", summary="The live settings (controller, gains, network, reference, speed, limits)")
+    async def get_params(request: Request) -> dict:
+        return request.app.state.hub.state().get("params", {})
+
+    @app.patch(
+        "/api/params", dependencies=auth, summary="Partial update; a value that fails validation changes nothing"
+    )
+    async def patch_params(request: Request, patch: cm.ParamsPatch) -> dict:
+        return await run(request, patch)
+
+    @app.post("/api/mode", dependencies=auth, summary="idle, identify, train or track")
+    async def post_mode(request: Request, req: cm.ModeRequest) -> dict:
+        return await run(request, req)
+
+    @app.post("/api/stop", dependencies=auth, summary="Current to zero at once; mode idle")
+    async def post_stop(request: Request) -> dict:
+        return await run(request, cm.StopOp(op="stop"))
+
+    @app.post("/api/home", dependencies=auth, summary="Drive the carriage slowly back to x = 0")
+    async def post_home(request: Request) -> dict:
+        return await run(request, cm.HomeOp(op="home"))
+
+    @app.post("/api/training/apply", dependencies=auth, summary="Use the trained weights in the NFL network")
+    async def apply_training(request: Request) -> dict:
+        return await run(request, cm.ApplyTrainingOp(op="apply_training"))
+
+    @app.get("/api/identification", summary="The last identification: velocity-current pairs and stiction points")
+    async def get_identification(request: Request) -> dict:
+        ident = request.app.state.hub.artifact("identification")
+        if ident is None:
+            raise HTTPException(404, 'no identification yet: POST /api/mode {"mode": "identify"}')
+        return ident.to_json()
+
+    @app.get("/api/training", summary="The last training: weights, SSE per epoch")
+    async def get_training(request: Request) -> dict:
+        tr = request.app.state.hub.artifact("training")
+        if tr is None:
+            raise HTTPException(404, "no training yet")
+        return tr.to_json()
+
+    # --- parameter sets -------------------------------------------------------------------
+    def _get_set(name: str) -> dict:
+        try:
+            return sets.get(name)
+        except KeyError:
+            raise HTTPException(404, f"no parameter set {name!r}") from None
+        except (DataError, ValidationError) as exc:
+            raise HTTPException(422, str(exc)) from None
+
+    @app.get("/api/paramsets", summary="Names of the saved and built-in parameter sets")
+    async def list_sets() -> list[dict]:
+        return sets.list()
+
+    @app.get("/api/paramsets/{name}")
+    async def get_set(name: str) -> dict:
+        return _get_set(name)
+
+    @app.put("/api/paramsets/{name}", dependencies=auth, summary="Save the live settings under this name")
+    async def save_set(request: Request, name: str) -> dict:
+        try:
+            sets.save(name, request.app.state.hub.state()["params"])
+        except (DataError, ValidationError) as exc:
+            raise HTTPException(422, str(exc)) from None
+        return {"saved": name}
+
+    @app.delete("/api/paramsets/{name}", dependencies=auth)
+    async def delete_set(name: str) -> dict:
+        try:
+            sets.delete(name)
+        except KeyError:
+            raise HTTPException(404, f"no parameter set {name!r}") from None
+        except DataError as exc:
+            raise HTTPException(422, str(exc)) from None
+        return {"deleted": name}
+
+    @app.post("/api/paramsets/{name}/load", dependencies=auth, summary="Apply a parameter set to the live settings")
+    async def load_set(request: Request, name: str) -> dict:
+        return await run(request, cm.ParamsPatch.model_validate(_get_set(name)))
+
+    @app.get("/api/paramsets/{name}/diff", summary="Fields where a set differs from the live settings or another set")
+    async def diff_set(request: Request, name: str, against: str = Query("current")) -> list[dict]:
+        base = request.app.state.hub.state()["params"] if against == "current" else _get_set(against)
+        return diff(base, _get_set(name))
+
+    # --- websocket ------------------------------------------------------------------------
+    def origin_ok(origin: str | None) -> bool:
+        if origin is None:
+            return True  # not a browser
+        if origin in cfg.allowed_origins:
+            return True
+        host = urlsplit(origin).hostname or ""
+        return host in LOOPBACK or host == cfg.host
+
+    @app.websocket("/ws")
+    async def ws(websocket: WebSocket, rate: float = 30.0, token: str | None = None, signals: str | None = None):
+        if not origin_ok(websocket.headers.get("origin")):
+            await websocket.close(code=1008, reason="origin not allowed")
+            return
+        await websocket.accept()
+        app_ = websocket.app
+        hub: Hub = app_.state.hub
+        lt: LoopThread = app_.state.loop
+        names = tuple(s for s in (signals.split(",") if signals else FRAME_SIGNALS) if s in FRAME_SIGNALS)
+        rate = 30.0 if not math.isfinite(rate) else min(60.0, max(1.0, rate))
+        can_command = authorized(f"Bearer {token}" if token is not None else None)
+        stats = ClientStats(id=id(websocket), rate_hz=rate, can_command=can_command)
+        app_.state.clients[stats.id] = stats
+        frames: asyncio.Queue = asyncio.Queue(maxsize=CLIENT_QUEUE_FRAMES)
+        replies: asyncio.Queue = asyncio.Queue(maxsize=64)
+        wake = asyncio.Event()
+        outgoing = asyncio.Event()
+        aloop = asyncio.get_running_loop()
+
+        def on_command() -> None:  # loop thread
+            aloop.call_soon_threadsafe(wake.set)
+
+        hub.add_listener(on_command)
+
+        async def produce() -> None:
+            seq = hub.seq
+            while True:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(wake.wait(), 1.0 / rate)
+                wake.clear()
+                first = seq
+                blocks, lost = hub.since(seq)
+                if blocks:
+                    seq = blocks[-1][0]
+                stats.blocks_lost += lost
+                state = cache.serialised(("state", seq, len(app_.state.clients)), lambda: state_with_clients(app_))
+                sig = cache.serialised(("sig", first, seq, names), lambda b=blocks: frame_signals(cache, b, names))
+                frame = (seq, state, sig)
+                if frames.full():
+                    frames.get_nowait()
+                    stats.frames_dropped += 1
+                frames.put_nowait(frame)
+                outgoing.set()
+
+        async def send() -> None:
+            # replies first (never dropped while there is room), then the newest frames
+            while True:
+                await outgoing.wait()
+                outgoing.clear()
+                while not replies.empty() or not frames.empty():
+                    if not replies.empty():
+                        text = json.dumps(replies.get_nowait())
+                    else:
+                        seq, state, sig = frames.get_nowait()
+                        text = (
+                            f'{{"type":"frame","seq":{seq},"dropped_frames":{stats.frames_dropped},'
+                            f'"lost_blocks":{stats.blocks_lost},"state":{state.decode()},{sig.decode()[1:]}'
+                        )
+                        stats.frames_sent += 1
+                    await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
+
+        async def reply(msg: dict) -> None:
+            if not replies.full():  # a client flooding us with commands loses replies; we don't stall
+                replies.put_nowait(msg)
+                outgoing.set()
+
+        async def receive() -> None:
+            while True:
+                msg = await websocket.receive()
+                if msg["type"] == "websocket.disconnect":
+                    return
+                text = msg.get("text")
+                if text is None:
+                    await reply(
+                        {"type": "error", "id": None, "detail": "binary frames are not accepted; send JSON text"}
+                    )
+                    continue
+                if len(text.encode()) > MAX_WS_MESSAGE_BYTES:
+                    await reply({"type": "error", "id": None, "detail": f"message over {MAX_WS_MESSAGE_BYTES} bytes"})
+                    continue
+                mid = None
+                try:
+                    raw = json.loads(text)
+                    mid = raw.get("id") if isinstance(raw, dict) and isinstance(raw.get("id"), (str, int)) else None
+                    message = cm.WsMessage.model_validate_json(text)
+                except (ValueError, ValidationError) as exc:
+                    await reply({"type": "error", "id": mid, "detail": _short(exc)})
+                    continue
+                if not can_command:
+                    await reply({"type": "error", "id": message.id, "detail": "commands need the token (?token=...)"})
+                    continue
+                try:
+                    body = message.body
+                    if isinstance(body, cm.LoadParamsetOp):
+                        body = cm.ParamsPatch.model_validate(_get_set(body.name))
+                    result = await run(None, body, lt)
+                    await reply({"type": "ack", "id": message.id, **result})
+                except HTTPException as exc:
+                    await reply({"type": "error", "id": message.id, "detail": exc.detail})
+                except (StribeckError, ValidationError) as exc:
+                    await reply({"type": "error", "id": message.id, "detail": _short(exc)})
+
+        tasks = [asyncio.create_task(produce()), asyncio.create_task(send()), asyncio.create_task(receive())]
+        try:
+            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for t in done:
+                exc = t.exception()
+                if exc is not None and not isinstance(exc, (WebSocketDisconnect, TimeoutError)):
+                    log.warning("websocket client %s dropped: %r", stats.id, exc, exc_info=exc)
+        except WebSocketDisconnect:
+            pass
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            hub.remove_listener(on_command)
+            app_.state.clients.pop(stats.id, None)
+            with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+                await websocket.close()
+
+    return app
+
+
+def _short(exc: Exception) -> str:
+    if isinstance(exc, ValidationError):
+        return "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()[:5])
+    return str(exc)

@@ -1,0 +1,150 @@
+"""Every command that reaches the loop, as pydantic models: the one place where input from
+REST, the websocket and the panel is validated (types, finiteness, ranges, unknown fields).
+
+Ranges and units come from ``core`` (gain ranges, network limits, trip limits), so the
+OpenAPI page at /docs shows each field with its unit and range.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from core.control import GAIN_RANGES, GAIN_UNITS
+
+Finite = {"allow_inf_nan": False}
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+def _gains_model(controller: str) -> type[Strict]:
+    fields: dict[str, Any] = {
+        name: (float | None, Field(None, ge=lo, le=hi, description=f"[{GAIN_UNITS[controller][name]}] in [{lo}, {hi}]"))
+        for name, (lo, hi) in GAIN_RANGES[controller].items()
+    }
+    return create_model(f"{controller.upper()}GainsPatch", __base__=Strict, **fields)
+
+
+PIDGainsPatch = _gains_model("pid")
+PIGainsPatch = _gains_model("pi")
+NFLGainsPatch = _gains_model("nfl")
+
+
+class GainsPatch(Strict):
+    pid: PIDGainsPatch | None = None  # type: ignore[valid-type]
+    pi: PIGainsPatch | None = None  # type: ignore[valid-type]
+    nfl: NFLGainsPatch | None = None  # type: ignore[valid-type]
+
+
+W1Value = Annotated[float, Field(ge=-1e7, le=1e7, description="input weight [1/rps]")]
+W2Value = Annotated[float, Field(ge=-1e3, le=1e3, description="output weight [A]")]
+MaskValue = Literal[0, 1]
+
+
+class NetworkPatch(Strict):
+    """Rows: Stribeck, viscous, sign neuron; columns: omega_k, omega_{k-1}."""
+
+    W1: (
+        Annotated[list[Annotated[list[W1Value], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)]
+        | None
+    ) = None
+    W2: Annotated[list[W2Value], Field(min_length=3, max_length=3)] | None = None
+    mask: (
+        Annotated[
+            list[Annotated[list[MaskValue], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)
+        ]
+        | None
+    ) = None
+
+
+class PaperRef(Strict):
+    kind: Literal["paper"]
+
+
+class SineRef(Strict):
+    kind: Literal["sine"]
+    amplitude_rps: float = Field(12.0, ge=-25.0, le=25.0, description="[rps]")
+    frequency_rad_s: float = Field(2.5, gt=0.0, le=200.0, description="[rad/s]")
+
+
+class ConstantRef(Strict):
+    kind: Literal["constant"]
+    value_rps: float = Field(0.0, ge=-25.0, le=25.0, description="[rps]")
+
+
+class StepRef(Strict):
+    kind: Literal["step"]
+    value_rps: float = Field(1.0, ge=-25.0, le=25.0, description="[rps]")
+    at_s: float = Field(0.0, ge=0.0, le=1e4, description="[s] after the start of tracking")
+
+
+Reference = Annotated[PaperRef | SineRef | ConstantRef | StepRef, Field(discriminator="kind")]
+
+
+class LimitsPatch(Strict):
+    overspeed_rps: float | None = Field(None, gt=0.0, le=200.0, description="[rps]")
+    following_error_rps: float | None = Field(None, gt=0.0, le=100.0, description="[rps]")
+    following_error_s: float | None = Field(None, gt=0.0, le=60.0, description="[s]")
+    saturation_s: float | None = Field(None, gt=0.0, le=600.0, description="[s]")
+    travel_limit_m: float | None = Field(None, gt=0.0, le=0.15, description="soft travel limit [m]")
+
+
+Controller = Literal["open_loop", "pi", "pid", "nfl"]
+Speed = Literal["1", "10", "max"]
+
+
+class ParamsPatch(Strict):
+    """Partial update of the live settings; fields left out keep their values."""
+
+    controller: Controller | None = None
+    gains: GainsPatch | None = None
+    network: NetworkPatch | None = None
+    reference: Reference | None = None
+    speed: Speed | None = Field(None, description="x1, x10 or as fast as possible")
+    u_ref_A: float | None = Field(None, ge=-1.5, le=1.5, description="open-loop current reference [A]")
+    limits: LimitsPatch | None = None
+
+
+class ModeRequest(Strict):
+    mode: Literal["idle", "identify", "train", "track"]
+    controller: Controller | None = Field(None, description="for track; default: the current one")
+    reference: Reference | None = Field(None, description="for track; default: the current one")
+
+
+class ParamsOp(ParamsPatch):
+    op: Literal["params"]
+
+
+class ModeOp(ModeRequest):
+    op: Literal["mode"]
+
+
+class StopOp(Strict):
+    op: Literal["stop"]
+
+
+class HomeOp(Strict):
+    op: Literal["home"]
+
+
+class ApplyTrainingOp(Strict):
+    op: Literal["apply_training"]
+
+
+class LoadParamsetOp(Strict):
+    op: Literal["load_paramset"]
+    name: str = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")
+
+
+Command = Annotated[ParamsOp | ModeOp | StopOp | HomeOp | ApplyTrainingOp | LoadParamsetOp, Field(discriminator="op")]
+
+
+class WsMessage(Strict):
+    """A client's websocket message: {"type": "command", "id": ..., "body": {"op": ...}}."""
+
+    type: Literal["command"]
+    id: Annotated[str, Field(max_length=128)] | Annotated[int, Field(ge=-(2**53), le=2**53)]
+    body: Command

@@ -1,0 +1,92 @@
+"""The live settings of the loop (what a user changes while it runs) and the pure merge of
+a validated patch into them. Owned by the loop thread; everyone else sees JSON snapshots."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+from core.control import NFLGains, PIDGains, PIGains
+from core.network.model import PAPER_WEIGHTS, make_weights
+from core.params import GAIN_SETS, IDENTIFY_PI_GAINS, TRIP_LIMITS, NetworkWeights, TripLimits
+from core.reference import make_reference
+from server.commands import ParamsPatch
+
+
+def _default_gains() -> dict:
+    return {"pid": GAIN_SETS["sim"]["pid"], "pi": IDENTIFY_PI_GAINS, "nfl": GAIN_SETS["sim"]["nfl"]}
+
+
+@dataclass(frozen=True)
+class LiveSettings:
+    controller: str = "nfl"
+    gains: dict[str, PIDGains | PIGains | NFLGains] = field(default_factory=_default_gains)
+    weights: NetworkWeights = PAPER_WEIGHTS
+    reference_doc: dict = field(default_factory=lambda: {"kind": "paper"})
+    speed: str = "1"
+    u_ref_A: float = 0.0
+    limits: TripLimits = TRIP_LIMITS
+
+    @property
+    def reference(self):
+        doc = dict(self.reference_doc)
+        return make_reference(doc.pop("kind"), **doc)
+
+    @property
+    def speed_factor(self) -> float | None:
+        """wall-clock pacing factor; None = as fast as possible"""
+        return None if self.speed == "max" else float(self.speed)
+
+
+def _set(obj, updates: dict):
+    updates = {k: v for k, v in updates.items() if v is not None}
+    return replace(obj, **updates) if updates else obj
+
+
+def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
+    """A new LiveSettings with ``p`` merged in; raises core's ParameterError if the merged
+    values are inconsistent (nothing is changed then: settings are immutable)."""
+    out = {}
+    if p.controller is not None:
+        out["controller"] = p.controller
+    if p.gains is not None:
+        gains = dict(s.gains)
+        for name in ("pid", "pi", "nfl"):
+            part = getattr(p.gains, name)
+            if part is not None:
+                gains[name] = _set(gains[name], part.model_dump())
+        out["gains"] = gains
+    if p.network is not None:
+        w = s.weights
+        n = p.network
+        out["weights"] = make_weights(
+            n.W1 if n.W1 is not None else w.W1,
+            n.W2 if n.W2 is not None else w.W2,
+            n.mask if n.mask is not None else w.mask,
+        )
+    if p.reference is not None:
+        out["reference_doc"] = p.reference.model_dump()
+        _ = replace(s, reference_doc=out["reference_doc"]).reference  # builds it: validates
+    if p.speed is not None:
+        out["speed"] = p.speed
+    if p.u_ref_A is not None:
+        out["u_ref_A"] = p.u_ref_A
+    if p.limits is not None:
+        out["limits"] = _set(s.limits, p.limits.model_dump())
+    return replace(s, **out)
+
+
+def settings_doc(s: LiveSettings) -> dict:
+    """The complete settings as a ParamsPatch-shaped document (state, parameter sets)."""
+    return {
+        "controller": s.controller,
+        "gains": {name: {f.name: getattr(g, f.name) for f in fields(g)} for name, g in s.gains.items()},
+        "network": {
+            "W1": s.weights.W1.tolist(),
+            "W2": s.weights.W2.tolist(),
+            "mask": s.weights.mask.astype(int).tolist(),
+        },
+        "reference": dict(s.reference_doc),
+        "speed": s.speed,
+        "u_ref_A": s.u_ref_A,
+        "limits": {f.name: getattr(s.limits, f.name) for f in fields(s.limits)},
+    }

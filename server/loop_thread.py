@@ -1,0 +1,482 @@
+"""The loop thread: the only owner of the rig, the controllers and the network in use.
+
+It steps the closed loop in blocks, paced to the wall clock (x1, x10) or as fast as it
+can; between two blocks it applies the queued commands (each answered with the simulated
+time at which it took effect), checks the protective trips and publishes the block to the
+:class:`~server.hub.Hub`. API handlers and the panel only ever call :meth:`LoopThread.submit`.
+Training runs in a worker thread; its result comes back to the loop as data.
+
+Nothing that a client sends can kill this thread: every block runs inside a guard that turns
+an exception into a safe stop with the reason in the state.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import math
+import queue
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.errors import StribeckError
+from core.experiments.home import home_procedure
+from core.experiments.identify import IdentificationResult, identify_procedure, planned_duration_s
+from core.experiments.train import Training, train
+from core.loop import ClosedLoop, LoopConfig
+from core.params import NOMINAL_FRICTION, NOMINAL_RIG
+from core.reference import Constant
+from core.trace import Trace
+from server import commands as cm
+from server.hub import Hub
+from server.live import LiveSettings, apply_patch, settings_doc
+
+log = logging.getLogger("stribeck.loop")
+
+BLOCK_S = 0.005
+"""simulated length of one block when paced [s]: 200 blocks per second at x1"""
+BLOCK_MAX_SPEED_S = 0.05
+"""block length when running as fast as possible [s]"""
+LATENESS_WINDOW = 2000
+"""blocks over which lateness percentiles are taken"""
+
+
+class CommandError(StribeckError):
+    """A well-formed command that cannot be carried out now (e.g. train before identify)."""
+
+
+@dataclass(frozen=True)
+class Applied:
+    """What :meth:`LoopThread.submit`'s future resolves to."""
+
+    applied_at_s: float
+    """simulated time at which the command took effect [s]"""
+    detail: dict
+
+
+def _run_length(flags: np.ndarray, carry: int) -> tuple[int, int]:
+    """Longest run of True in ``flags`` counting ``carry`` Trues before it; and the new carry."""
+    if flags.all():
+        return carry + flags.size, carry + flags.size
+    idx = np.flatnonzero(~flags)
+    runs = np.diff(np.concatenate([[-1], idx, [flags.size]])) - 1
+    longest = max(carry + int(idx[0]), int(runs.max()))
+    return longest, int(flags.size - idx[-1] - 1)
+
+
+def _net_time(flags: np.ndarray, carry: int) -> tuple[int, int]:
+    """Net count of True over False, floored at zero: S_k = max(0, S_{k-1} +/- 1), from
+    ``carry``. Continuous saturation counts its full length; gains that chatter at the clamp
+    most of the time (an unstable loop at the Nyquist rate) accumulate too, which a run of
+    consecutive samples would miss. Returns (largest S in the block, S at its end)."""
+    c = np.cumsum(np.where(flags, 1, -1))
+    s = np.maximum(carry + c, c - np.minimum(np.minimum.accumulate(c), 0))
+    return int(s.max()), int(s[-1])
+
+
+class LoopThread(threading.Thread):
+    def __init__(self, hub: Hub, settings: LiveSettings | None = None, rig=NOMINAL_RIG, friction=NOMINAL_FRICTION):
+        super().__init__(name="stribeck-loop", daemon=True)
+        self.hub = hub
+        self._commands: queue.Queue = queue.Queue()
+        self._stop_event = threading.Event()
+        self._workers = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="stribeck-train")
+        # --- everything below is touched by the loop thread only -------------------------
+        self.s = settings or LiveSettings()
+        self.rig, self.friction = rig, friction
+        self.loop = ClosedLoop(self._config("open_loop", Constant(0.0)))
+        self.mode = "idle"
+        self.activity: str | None = None  # "homing"
+        self.trip: dict | None = None
+        self.error: str | None = None
+        self.events: deque[dict] = deque(maxlen=200)
+        self.commands_applied = 0
+        self._ident_gen = None
+        self._home_gen = None
+        self._ident_t0 = 0.0
+        self.identification: IdentificationResult | None = None
+        self._train_future: cf.Future | None = None
+        self._train_progress: dict = {"state": "none"}
+        self._train_epochs: queue.SimpleQueue = queue.SimpleQueue()  # worker -> loop: (epoch, sse)
+        self._train_cancel = threading.Event()
+        self.training: Training | None = None
+        self._cycle: dict = {}
+        self.cycle_rms: list[float] = []
+        self._runs = {"follow": 0, "sat": 0}
+        self._lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)
+        self._rate: deque[tuple[float, float]] = deque(maxlen=400)  # (wall [s], sim [s])
+        self._anchor: tuple[float, float] | None = None
+        self.cpu_s = 0.0
+        self.blocks = 0
+
+    # --- public, any thread --------------------------------------------------------------
+    def submit(self, command) -> cf.Future:
+        """Queue a validated command (a model of :mod:`server.commands`); the future resolves to
+        :class:`Applied` once the loop applied it, or raises :class:`CommandError`."""
+        fut: cf.Future = cf.Future()
+        if self._stop_event.is_set():
+            fut.set_exception(CommandError("the loop is shutting down"))
+        else:
+            self._commands.put((command, fut))
+        return fut
+
+    def shutdown(self, timeout_s: float = 5.0) -> None:
+        self._stop_event.set()
+        self._train_cancel.set()
+        self.join(timeout_s)
+        self._workers.shutdown(wait=False, cancel_futures=True)
+
+    # --- the loop ------------------------------------------------------------------------
+    def run(self) -> None:
+        cpu0 = time.thread_time()
+        while not self._stop_event.is_set():
+            start = time.perf_counter()
+            done: list = []
+            try:
+                done = self._apply_commands()
+                tr = self._step()
+                self._check(tr)
+            except Exception as exc:  # the loop must survive anything
+                log.exception("loop block failed")
+                self.error = f"{type(exc).__name__}: {exc}"
+                self._safe_stop("internal error", self.error)
+                tr = self.loop.run(1)
+            self._track_cycles(tr)
+            self.cpu_s = time.thread_time() - cpu0
+            self.blocks += 1
+            self.hub.publish(tr, self._snapshot(tr))
+            # answered after the publish, so a caller then sees the change in the state
+            for fut, applied in done:
+                fut.set_result(applied)
+            if done:
+                self.hub.notify_command()
+            self._pace(start)
+        self._drain_commands()
+
+    def _pace(self, start: float) -> None:
+        speed = self.s.speed_factor
+        now = time.perf_counter()
+        self._rate.append((now, self.loop.t_s))
+        if speed is None:
+            self._anchor = None
+            self._lateness.append(0.0)
+            time.sleep(0)  # let the API threads have the interpreter
+            return
+        if self._anchor is None:
+            self._anchor = (start, self.loop.t_s - BLOCK_S)
+        wall0, sim0 = self._anchor
+        deadline = wall0 + (self.loop.t_s - sim0) / speed
+        if deadline > now:
+            self._stop_event.wait(deadline - now)
+        late = time.perf_counter() - deadline
+        self._lateness.append(max(0.0, late))
+        if late > 0.25:  # fell far behind (a stall): start a new time base, don't sprint
+            self._anchor = None
+
+    def _block_steps(self) -> int:
+        block_s = BLOCK_MAX_SPEED_S if self.s.speed_factor is None else BLOCK_S
+        return round(block_s / self.rig.dt_s)
+
+    def _config(self, controller: str, reference=None) -> LoopConfig:
+        return LoopConfig(
+            controller=controller,
+            gains=self.s.gains.get(controller),
+            weights=self.s.weights,
+            reference=reference if reference is not None else self.s.reference,
+            rig=self.rig,
+            friction=self.friction,
+        )
+
+    def _event(self, kind: str, **detail) -> None:
+        self.events.append({"t_s": round(self.loop.t_s, 6), "kind": kind, **detail})
+
+    # --- commands ------------------------------------------------------------------------
+    def _apply_commands(self) -> list:
+        """Apply the queued commands in order; returns the (future, Applied) pairs to answer."""
+        done = []
+        while True:
+            try:
+                cmd, fut = self._commands.get_nowait()
+            except queue.Empty:
+                break
+            if not fut.set_running_or_notify_cancel():
+                continue
+            try:
+                detail = self._apply(cmd) or {}
+            except (StribeckError, ValueError) as exc:
+                fut.set_exception(CommandError(str(exc)))
+                continue
+            self.commands_applied += 1
+            done.append((fut, Applied(self.loop.t_s, detail)))
+        return done
+
+    def _drain_commands(self) -> None:
+        while True:
+            try:
+                _, fut = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            if fut.set_running_or_notify_cancel():
+                fut.set_exception(CommandError("the loop is shutting down"))
+
+    def _apply(self, cmd) -> dict | None:
+        if isinstance(cmd, cm.ParamsPatch):
+            return self._apply_params(cmd)
+        if isinstance(cmd, cm.ModeRequest):
+            return self._set_mode(cmd)
+        if isinstance(cmd, cm.StopOp):
+            self._safe_stop(None)
+            self._event("stop")
+            return None
+        if isinstance(cmd, cm.HomeOp):
+            self._safe_stop(None)
+            self.trip = None
+            self.activity = "homing"
+            self._home_gen = home_procedure(self.loop, block_steps=self._block_steps())
+            self._event("home")
+            return None
+        if isinstance(cmd, cm.ApplyTrainingOp):
+            if self.training is None:
+                raise CommandError("no training result to apply: train first")
+            w = self.training.lm.weights
+            self._apply_params(cm.ParamsPatch(network=cm.NetworkPatch(W1=w.W1.tolist(), W2=w.W2.tolist())))
+            return {"W1": w.W1.tolist(), "W2": w.W2.tolist()}
+        raise CommandError(f"unknown command {type(cmd).__name__}")
+
+    def _apply_params(self, patch: cm.ParamsPatch) -> dict:
+        old = self.s
+        new = apply_patch(old, patch)  # raises before anything changes
+        self.s = new
+        if new.speed != old.speed:
+            self._anchor = None
+        if self.mode == "track" and self.activity is None:
+            self.loop.configure(self._config(new.controller), reset_controller=new.controller != old.controller)
+            if new.reference_doc != old.reference_doc:
+                self.loop.restart_reference()
+                self._cycle = {}
+        changed = patch.model_dump(exclude_none=True, exclude={"op"})
+        self._event("params", changed=changed)
+        return {"changed": changed}
+
+    def _set_mode(self, req: cm.ModeRequest) -> dict:
+        if req.mode == "train" and self.identification is None:
+            raise CommandError("no identification data: run identify first")
+        if req.controller is not None or req.reference is not None:
+            self.s = apply_patch(self.s, cm.ParamsPatch(controller=req.controller, reference=req.reference))
+        self._safe_stop(None)
+        self.trip = None
+        self.error = None
+        self.mode = req.mode
+        if req.mode == "identify":
+            self._ident_gen = identify_procedure(self.loop, block_steps=self._block_steps())
+            self._ident_t0 = self.loop.t_s
+        elif req.mode == "train":
+            self._start_training()
+        elif req.mode == "track":
+            self.loop.configure(self._config(self.s.controller), reset_controller=True)
+            self.loop.restart_reference()
+            self._cycle = {}
+            self.cycle_rms = []
+        self._event("mode", mode=req.mode, controller=self.s.controller)
+        return {"mode": req.mode}
+
+    def _start_training(self) -> None:
+        self._train_cancel = cancel = threading.Event()
+        self._train_epochs = epochs = queue.SimpleQueue()
+        self._train_progress = {"state": "running", "epoch": 0, "sse": None, "sse_per_epoch": []}
+
+        def on_epoch(epoch: int, sse: float) -> None:  # runs on the worker thread
+            if cancel.is_set():
+                raise CommandError("training cancelled")
+            epochs.put((epoch, sse))
+
+        self._train_future = self._workers.submit(train, self.identification, baselines=False, on_epoch=on_epoch)
+
+    def _safe_stop(self, reason: str | None, detail: str | None = None) -> None:
+        """Current to zero at once, mode idle; ``reason`` set = a trip."""
+        for gen in (self._ident_gen, self._home_gen):
+            if gen is not None:
+                gen.close()
+        self._ident_gen = self._home_gen = None
+        if self._train_future is not None and not self._train_future.done():
+            self._train_cancel.set()
+            self._train_progress = {**self._train_progress, "state": "cancelled"}
+        self._train_future = None
+        self.mode = "idle"
+        self.activity = None
+        self.loop.configure(self._config("open_loop", Constant(0.0)), reset_controller=True)
+        self._runs = {"follow": 0, "sat": 0}
+        if reason is not None:
+            self.trip = {"reason": reason, "detail": detail, "at_s": self.loop.t_s}
+            self._event("trip", reason=reason, detail=detail)
+
+    # --- one block -------------------------------------------------------------------------
+    def _step(self) -> Trace:
+        n = self._block_steps()
+        if self.mode == "identify" and self._ident_gen is not None:
+            try:
+                return next(self._ident_gen)
+            except StopIteration as stop:
+                self.identification = stop.value
+                self.hub.set_artifact("identification", self.identification)
+                self._ident_gen = None
+                self._event("identified", pairs=self.identification.pairs)
+                self.mode = "idle"
+                self.loop.configure(self._config("open_loop"), reset_controller=True)
+        if self.mode == "train" and self._train_future is not None:
+            self._drain_training_progress()
+            if self._train_future.done():
+                self._finish_training()
+        if self.activity == "homing" and self._home_gen is not None:
+            try:
+                return next(self._home_gen)
+            except StopIteration as stop:
+                self._home_gen = None
+                self.activity = None
+                self._event("homed" if stop.value else "home_failed")
+        if self.mode == "track":
+            return self.loop.run(n, self.s.u_ref_A)
+        return self.loop.run(n, 0.0)
+
+    def _drain_training_progress(self) -> None:
+        p = self._train_progress
+        while True:
+            try:
+                epoch, sse = self._train_epochs.get_nowait()
+            except queue.Empty:
+                return
+            p = {**p, "epoch": epoch, "sse": sse, "sse_per_epoch": [*p["sse_per_epoch"], sse]}
+            self._train_progress = p
+
+    def _finish_training(self) -> None:
+        fut, self._train_future = self._train_future, None
+        self.mode = "idle"
+        try:
+            self.training = fut.result()
+        except Exception as exc:  # reported, not raised
+            self._train_progress = {**self._train_progress, "state": "failed", "error": str(exc)}
+            self._event("train_failed", error=str(exc))
+            return
+        self.hub.set_artifact("training", self.training)
+        lm = self.training.lm
+        self._train_progress = {
+            "state": "done",
+            "epoch": lm.epochs_run,
+            "sse": lm.final_sse,
+            "epochs": lm.epochs,
+            "final_sse": lm.final_sse,
+            "sse_per_epoch": lm.sse_per_epoch,
+            "stop_reason": lm.stop_reason,
+            "W1": lm.weights.W1.tolist(),
+            "W2": lm.weights.W2.tolist(),
+        }
+        self._event("trained", epochs=lm.epochs, final_sse=lm.final_sse)
+
+    # --- trips -----------------------------------------------------------------------------
+    def _check(self, tr: Trace) -> None:
+        x = self.loop.x
+        sig = (tr["omega"], tr["u"], tr["theta"], tr["friction_hat"])
+        finite = np.isfinite(x).all() and np.isfinite(self.loop.cs).all()
+        if not (finite and all(np.isfinite(a).all() for a in sig)):
+            last = tr["theta"][np.isfinite(tr["theta"])]
+            theta = float(np.clip(last[-1], -self.rig.stroke_rev, self.rig.stroke_rev)) if last.size else 0.0
+            self.loop.x[:] = (theta, 0.0, 0.0)
+            self.loop.cs[:] = 0.0
+            self._safe_stop("non_finite", "a non-finite number in the rig or the controller")
+            return
+        driving = self.mode in ("track", "identify") or self.activity == "homing"
+        if not driving:
+            return
+        lim = self.s.limits
+        dt = self.rig.dt_s
+        w, u, pos = tr["omega"], tr["u"], tr["x"]
+        if np.abs(w).max() > lim.overspeed_rps:
+            self._safe_stop("overspeed", f"|omega| {np.abs(w).max():.1f} rps > {lim.overspeed_rps} rps")
+            return
+        outward = (np.abs(pos) > lim.travel_limit_m) & (pos * w > 0)
+        end_stop = np.abs(tr["theta"]) >= self.rig.stroke_rev
+        if outward.any() or end_stop.any():
+            what = "end stop contact" if end_stop.any() else f"|x| beyond the soft limit {lim.travel_limit_m} m"
+            self._safe_stop("travel_limit", what)
+            return
+        following = self.loop.config.controller != "open_loop" and self.activity is None
+        if following:
+            longest, self._runs["follow"] = _run_length(
+                np.abs(tr["error"]) > lim.following_error_rps, self._runs["follow"]
+            )
+            if longest * dt > lim.following_error_s:
+                self._safe_stop(
+                    "following_error", f"|omega_ref - omega| > {lim.following_error_rps} rps for {longest * dt:.2f} s"
+                )
+                return
+        peak, self._runs["sat"] = _net_time(np.abs(u) >= self.rig.i_max_A, self._runs["sat"])
+        if peak * dt > lim.saturation_s:
+            self._safe_stop("saturation", f"current at the {self.rig.i_max_A} A clamp for a net {peak * dt:.2f} s")
+
+    # --- tracking figures ------------------------------------------------------------------
+    def _track_cycles(self, tr: Trace) -> None:
+        if self.mode != "track" or self.activity is not None:
+            return
+        ref = self.loop.config.reference
+        period = getattr(ref, "period_s", 2 * math.pi / 2.5)
+        t_ref = tr["t"] - self.loop.ref_k0 * self.rig.dt_s
+        idx = np.floor(t_ref / period + 1e-9).astype(np.int64)
+        e2 = tr["error"] ** 2
+        c = self._cycle
+        for j in np.unique(idx):
+            sel = idx == j
+            if c and c["index"] != j:
+                self.cycle_rms.append(math.sqrt(c["sum"] / c["n"]))
+                c = {}
+            if not c:
+                c = {"index": int(j), "sum": 0.0, "n": 0}
+            c["sum"] += float(e2[sel].sum())
+            c["n"] += int(sel.sum())
+        self._cycle = c
+
+    # --- state -----------------------------------------------------------------------------
+    def _snapshot(self, tr: Trace) -> dict:
+        lat = np.array(self._lateness) * 1e3 if self._lateness else np.zeros(1)
+        rtf, sps = 0.0, 0.0
+        if len(self._rate) > 1:
+            (w0, s0), (w1, s1) = self._rate[0], self._rate[-1]
+            if w1 > w0:
+                rtf = (s1 - s0) / (w1 - w0)
+                sps = rtf / self.rig.dt_s
+        last = {k: float(v[-1]) for k, v in tr.signals.items() if k != "friction"}
+        ident = None
+        if self.mode == "identify":
+            ident = {"progress": min(0.99, (self.loop.t_s - self._ident_t0) / planned_duration_s(dt_s=self.rig.dt_s))}
+        elif self.identification is not None:
+            ident = {"progress": 1.0, "pairs": self.identification.pairs}
+        tp = self._train_progress
+        return {
+            "mode": self.mode,
+            "activity": self.activity,
+            "sim_time_s": self.loop.t_s,
+            "controller": self.s.controller if self.mode == "track" else self.loop.config.controller,
+            "speed": self.s.speed,
+            "realtime_factor": rtf,
+            "steps_per_s": sps,
+            "lateness_p50_ms": float(np.percentile(lat, 50)),
+            "lateness_p99_ms": float(np.percentile(lat, 99)),
+            "lateness_max_ms": float(lat.max()),
+            "lateness_window_blocks": len(self._lateness),
+            "blocks": self.blocks,
+            "loop_cpu_s": self.cpu_s,
+            "commands_applied": self.commands_applied,
+            "signals": last,
+            "cycle_rms_rps": self.cycle_rms[-1] if self.cycle_rms else None,
+            "mean_cycle_rms_rps": float(np.mean(self.cycle_rms)) if self.cycle_rms else None,
+            "cycles": len(self.cycle_rms),
+            "trip": self.trip,
+            "error": self.error,
+            "identification": ident,
+            "training": {k: v for k, v in tp.items() if k != "sse_per_epoch"},
+            "params": settings_doc(self.s),
+            "events": list(self.events)[-20:],
+        }

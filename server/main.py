@@ -1,0 +1,81 @@
+"""``stribeck serve``: the loop, the API and (with the panel issue) the page, in one process.
+Ctrl-C or SIGTERM stops uvicorn, whose lifespan stops the loop thread; the ports are freed."""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+from pathlib import Path
+
+import uvicorn
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+
+from server.app import ServeConfig, create_app
+
+WS_MAX_BYTES = 2 * 1024 * 1024
+"""the protocol's limit; messages over the app's own 64 KiB get an error reply below it"""
+
+
+WS_SEND_BUFFER_BYTES = 64 * 1024
+
+
+class BoundedWebSocketProtocol(WebSocketsSansIOProtocol):
+    """uvicorn's websocket protocol with a fixed, small send buffer per connection (the kernel's
+    own grows to megabytes): a client that stops reading fills it within a second, sends then
+    wait, and the app's bounded frame queue drops that client's oldest frames instead."""
+
+    def connection_made(self, transport) -> None:
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, WS_SEND_BUFFER_BYTES)
+        transport.set_write_buffer_limits(high=WS_SEND_BUFFER_BYTES)
+        super().connection_made(transport)
+
+
+class Server(uvicorn.Server):
+    """uvicorn's server that says where it listens once it does."""
+
+    announce: str | None = None
+
+    async def startup(self, sockets=None) -> None:
+        await super().startup(sockets)
+        if self.announce and self.started:
+            print(self.announce, flush=True)
+
+
+def make_server(cfg: ServeConfig, log_level: str = "warning") -> Server:
+    config = uvicorn.Config(
+        create_app(cfg),
+        host=cfg.host,
+        port=cfg.port,
+        log_level=log_level,
+        ws_max_size=WS_MAX_BYTES,
+        ws=BoundedWebSocketProtocol,
+        lifespan="on",
+        timeout_graceful_shutdown=2,
+    )
+    return Server(config)
+
+
+def serve(args) -> int:
+    # a short switch interval lets the loop thread take the interpreter back promptly
+    # from the API's threads, keeping block lateness well under a millisecond
+    sys.setswitchinterval(0.0005)
+    token = args.token or os.environ.get("STRIBECK_TOKEN") or None
+    cfg = ServeConfig(
+        host=args.host,
+        port=args.port,
+        token=token,
+        speed=args.speed,
+        recordings=Path(args.recordings),
+        paramsets=Path(args.paramsets),
+    )
+    server = make_server(cfg)
+    server.announce = f"stribeck: API on http://{cfg.host}:{cfg.port}/api (docs: /docs, websocket: /ws)" + (
+        "; commands need the token" if token else ""
+    )
+    if not args.no_panel:
+        print("stribeck: the panel comes with the panel issue; serving the API only", flush=True)
+    server.run()
+    return 0 if server.started else 1

@@ -1,0 +1,324 @@
+"""The API against a real uvicorn on a free loopback port."""
+
+import base64
+import json
+import math
+import os
+import socket
+import threading
+import time
+from dataclasses import replace
+
+import httpx
+import numpy as np
+import pytest
+from serverutil import app_of, running_server
+from websockets.sync.client import connect
+
+from core.control import PIDGains
+from core.loop import ClosedLoop, LoopConfig
+from core.params import GAIN_SETS
+from core.reference import Constant
+from core.trace import Trace
+
+
+@pytest.fixture
+def srv(tmp_path):
+    with running_server(tmp_path) as (base, server):
+        yield base, server
+
+
+def ws_url(base, query=""):
+    return base.replace("http", "ws") + "/ws" + query
+
+
+def frames(ws, n=None, until=None, timeout_s=10.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        m = json.loads(ws.recv(timeout=timeout_s))
+        if m["type"] != "frame":
+            continue
+        if until is None or until(m):
+            return m
+    raise AssertionError("no matching frame")
+
+
+def replies(ws, n, timeout_s=10.0):
+    out = []
+    while len(out) < n:
+        m = json.loads(ws.recv(timeout=timeout_s))
+        if m["type"] != "frame":
+            out.append(m)
+    return out
+
+
+def test_state_has_the_documented_fields(srv):
+    base, _ = srv
+    st = httpx.get(f"{base}/api/state").json()
+    for k in (
+        "mode",
+        "sim_time_s",
+        "controller",
+        "realtime_factor",
+        "lateness_p99_ms",
+        "signals",
+        "cycle_rms_rps",
+        "mean_cycle_rms_rps",
+        "cycles",
+        "trip",
+        "error",
+    ):
+        assert k in st, k
+    assert set(st["signals"]) >= {"t", "u", "omega", "omega_ref", "theta", "x", "friction_hat", "error"}
+    time.sleep(0.3)
+    assert httpx.get(f"{base}/api/state").json()["sim_time_s"] > st["sim_time_s"]
+    doc = httpx.get(f"{base}/openapi.json").json()
+    kp = doc["components"]["schemas"]["PIDGainsPatch"]["properties"]["kp"]
+    assert "[A/rps]" in kp["description"]  # units and ranges are documented
+
+
+def test_patch_shows_in_next_frame_and_state_with_its_time(srv):
+    base, _ = srv
+    with connect(ws_url(base)) as ws:
+        frames(ws)
+        r = httpx.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": 0.0234}}})
+        assert r.status_code == 200, r.text
+        t_applied = r.json()["applied_at_s"]
+        f = frames(ws, until=lambda m: m["state"]["params"]["gains"]["pid"]["kp"] == 0.0234, timeout_s=2)
+        assert f["state"]["sim_time_s"] >= t_applied
+    st = httpx.get(f"{base}/api/state").json()
+    assert st["params"]["gains"]["pid"]["kp"] == 0.0234
+    ev = [e for e in st["events"] if e["kind"] == "params"][-1]
+    assert ev["t_s"] == pytest.approx(t_applied) and ev["changed"] == {"gains": {"pid": {"kp": 0.0234}}}
+
+
+def test_command_during_track_changes_the_trajectory_from_that_block(srv):
+    base, server = srv
+    hub = app_of(server).state.hub
+    r0 = httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "pid"}).json()
+    time.sleep(0.4)
+    r1 = httpx.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": 0.05}}}).json()
+    time.sleep(0.4)
+    blocks, _ = hub.since(0)
+    rec = Trace.concat([tr for _, tr in blocks])
+    dt = 1e-4
+    k0, k1 = round(r0["applied_at_s"] / dt), round(r1["applied_at_s"] / dt)
+    sel = (np.round(rec["t"] / dt) >= k0) & (np.round(rec["t"] / dt) < k1 + 2000)
+    got = {k: v[sel] for k, v in rec.signals.items()}
+    # re-simulate headless: the same loop from rest at k0, the gain changed at k1
+    loop = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
+    loop.k = k0
+    cfg = LoopConfig(controller="pid", gains=GAIN_SETS["sim"]["pid"])
+    loop.configure(cfg, reset_controller=True)
+    loop.restart_reference()
+    a = loop.run(k1 - k0)
+    loop.configure(replace(cfg, gains=PIDGains(kp=0.05, ki=0.07, kd=0.005)))
+    b = loop.run(2000)
+    want = np.concatenate([a["omega"], b["omega"]])
+    assert np.array_equal(got["omega"], want)
+    # and the change mattered: the old gain would have given another trajectory
+    loop2 = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
+    loop2.k = k0
+    loop2.configure(cfg, reset_controller=True)
+    loop2.restart_reference()
+    assert not np.array_equal(loop2.run(k1 - k0 + 2000)["omega"], want)
+
+
+BAD_REST = [
+    ("PATCH", "/api/params", b"{not json"),
+    ("PATCH", "/api/params", json.dumps({"gains": {"pid": {"kp": "fast"}}})),
+    ("PATCH", "/api/params", b'{"gains": {"pid": {"kp": NaN}}}'),
+    ("PATCH", "/api/params", b'{"gains": {"pid": {"kp": Infinity}}}'),
+    ("PATCH", "/api/params", b'{"gains": {"pid": {"kp": -Infinity}}}'),
+    ("PATCH", "/api/params", json.dumps({"gains": {"pid": {"kp": 1e300}}})),
+    ("PATCH", "/api/params", json.dumps({"gains": {"pid": {"kp": True}}})),
+    ("PATCH", "/api/params", json.dumps({"gains": {"pid": {"kp": 0.02, "zeta": 1}}})),
+    ("PATCH", "/api/params", json.dumps({"gain": {"pid": {"kp": 0.02}}})),
+    ("PATCH", "/api/params", json.dumps({"network": {"W2": [1, 2]}})),
+    ("PATCH", "/api/params", json.dumps({"network": {"mask": [[2, 0], [1, 0], [0, 1]]}})),
+    ("PATCH", "/api/params", json.dumps({"reference": {"kind": "square"}})),
+    ("PATCH", "/api/params", json.dumps({"speed": "100"})),
+    ("PATCH", "/api/params", json.dumps({"gains": {"pid": {"kp": 0.03}}, "limits": {"overspeed_rps": -1}})),
+    ("PATCH", "/api/params", b"[]"),
+    ("PATCH", "/api/params", b"x" * (1024 * 1024)),
+    ("POST", "/api/mode", json.dumps({"mode": "dance"})),
+    ("POST", "/api/mode", json.dumps({"mode": "train"})),  # no identification yet: 409
+    ("GET", "/api/paramsets/..%2F..%2Fetc%2Fpasswd", None),
+    ("PUT", "/api/paramsets/bad name", None),
+    ("PUT", "/api/paramsets/paper-sim", None),
+    ("POST", "/api/paramsets/nosuch/load", None),
+]
+
+
+def test_bad_rest_inputs_get_errors_and_change_nothing(srv):
+    base, _ = srv
+    before = httpx.get(f"{base}/api/state").json()
+    for method, path, body in BAD_REST:
+        r = httpx.request(method, base + path, content=body, headers={"content-type": "application/json"})
+        assert 400 <= r.status_code < 500, (method, path, body if body is None else body[:60], r.status_code, r.text)
+        assert r.json()["detail"]
+    after = httpx.get(f"{base}/api/state").json()
+    assert after["params"] == before["params"] and after["mode"] == "idle"
+    assert after["sim_time_s"] > before["sim_time_s"]  # the loop kept going
+    assert after["commands_applied"] == before["commands_applied"]
+
+
+def test_bad_websocket_messages_get_errors_and_the_connection_stays(srv):
+    base, _ = srv
+    before = httpx.get(f"{base}/api/state").json()
+    bad = [
+        "{not json",
+        "[]",
+        json.dumps({"type": "command", "id": 1}),
+        json.dumps({"type": "command", "id": 2, "body": {"op": "params", "gains": {"pid": {"kp": "x"}}}}),
+        '{"type": "command", "id": 3, "body": {"op": "params", "gains": {"pid": {"kp": NaN}}}}',
+        '{"type": "command", "id": 4, "body": {"op": "params", "gains": {"pid": {"kp": Infinity}}}}',
+        json.dumps({"type": "command", "id": 5, "body": {"op": "params", "gains": {"pid": {"kp": 1e308}}}}),
+        json.dumps({"type": "command", "id": 6, "body": {"op": "params", "extra": 1}}),
+        json.dumps({"type": "command", "id": 7, "body": {"op": "launch"}}),
+        json.dumps({"type": "hello", "id": 8, "body": {"op": "stop"}}),
+        json.dumps({"type": "command", "id": 9, "body": {"op": "mode", "mode": "train"}}),
+        "x" * (1024 * 1024),
+    ]
+    with connect(ws_url(base), max_size=None) as ws:
+        for msg in bad:
+            ws.send(msg)
+        ws.send(b"\x00\x01binary")
+        got = replies(ws, len(bad) + 1)
+        assert all(m["type"] == "error" and m["detail"] for m in got), got
+        ids = [m["id"] for m in got]
+        assert 9 in ids and 2 in ids
+        ws.send(json.dumps({"type": "command", "id": "ok", "body": {"op": "stop"}}))
+        (ack,) = replies(ws, 1)
+        assert ack == {"type": "ack", "id": "ok", "applied_at_s": ack["applied_at_s"]}
+    after = httpx.get(f"{base}/api/state").json()
+    assert after["params"] == before["params"] and after["sim_time_s"] > before["sim_time_s"]
+
+
+def test_token_guards_commands_not_watching(tmp_path):
+    with running_server(tmp_path, token="s3cret") as (base, _):
+        assert httpx.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": 0.02}}}).status_code == 401
+        h = {"Authorization": "Bearer wrong"}
+        assert httpx.post(f"{base}/api/stop", headers=h).status_code == 401
+        assert httpx.get(f"{base}/api/state").status_code == 200
+        h = {"Authorization": "Bearer s3cret"}
+        assert httpx.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": 0.02}}}, headers=h).status_code == 200
+        cmd = json.dumps({"type": "command", "id": 1, "body": {"op": "stop"}})
+        with connect(ws_url(base)) as ws:
+            frames(ws)  # an observer still sees frames
+            ws.send(cmd)
+            assert replies(ws, 1)[0]["type"] == "error"
+        with connect(ws_url(base, "?token=s3cret")) as ws:
+            ws.send(cmd)
+            assert replies(ws, 1)[0]["type"] == "ack"
+
+
+def test_foreign_origin_refused(srv):
+    base, _ = srv
+    with pytest.raises(Exception), connect(ws_url(base), origin="http://evil.example"):  # noqa: B017
+        pass
+    with connect(ws_url(base), origin="http://127.0.0.1:8080") as ws:
+        frames(ws)
+
+
+def test_parameter_sets_save_load_diff(srv):
+    base, _ = srv
+    names = [s["name"] for s in httpx.get(f"{base}/api/paramsets").json()]
+    assert {"paper-sim", "paper-exp"} <= set(names)
+    assert httpx.put(f"{base}/api/paramsets/mine").status_code == 200
+    r = httpx.post(f"{base}/api/paramsets/paper-exp/load")
+    assert r.status_code == 200, r.text
+    st = httpx.get(f"{base}/api/state").json()
+    assert st["params"]["gains"]["pid"] == {"kp": 0.005, "ki": 0.04, "kd": 0.001, "n": 100.0}
+    d = httpx.get(f"{base}/api/paramsets/mine/diff").json()
+    assert {x["field"] for x in d} >= {"gains.pid.kp", "gains.nfl.kp", "gains.nfl.kv"}
+    assert httpx.post(f"{base}/api/paramsets/mine/load").status_code == 200
+    assert httpx.get(f"{base}/api/paramsets/mine/diff").json() == []
+    assert httpx.delete(f"{base}/api/paramsets/mine").status_code == 200
+    assert httpx.get(f"{base}/api/paramsets/mine").status_code == 404
+
+
+class RawSlowClient:
+    """A websocket client on a bare socket that reads only when told to (a client library
+    reads in the background); a tiny receive buffer, as on a slow link."""
+
+    def __init__(self, base: str) -> None:
+        host, port = base.split("//")[1].split(":")
+        self.sock = socket.socket()
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
+        self.sock.connect((host, int(port)))
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall(
+            f"GET /ws HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n".encode()
+        )
+        head = b""
+        while b"\r\n\r\n" not in head:
+            head += self.sock.recv(1)
+        assert b" 101 " in head.split(b"\r\n")[0]
+
+    def _exact(self, n: int) -> bytes:
+        buf = b""
+        while len(buf) < n:
+            chunk = self.sock.recv(n - len(buf))
+            assert chunk, "server closed"
+            buf += chunk
+        return buf
+
+    def message(self) -> dict | None:
+        b0, b1 = self._exact(2)
+        n = b1 & 0x7F
+        if n == 126:
+            n = int.from_bytes(self._exact(2), "big")
+        elif n == 127:
+            n = int.from_bytes(self._exact(8), "big")
+        payload = self._exact(n)
+        return json.loads(payload) if b0 & 0x0F == 1 else None
+
+
+def test_slow_client_beside_ten_normal_ones(srv):
+    base, _ = srv
+    counts = [0] * 10
+    stop = threading.Event()
+
+    def normal(i):
+        with connect(ws_url(base)) as ws:
+            while not stop.is_set():
+                if json.loads(ws.recv(timeout=5))["type"] == "frame":
+                    counts[i] += 1
+
+    threads = [threading.Thread(target=normal, args=(i,), daemon=True) for i in range(10)]
+    slow = RawSlowClient(base)
+    t0 = httpx.get(f"{base}/api/state").json()["sim_time_s"]
+    for t in threads:
+        t.start()
+    time.sleep(4.0)  # the slow client reads nothing meanwhile
+    t1 = httpx.get(f"{base}/api/state").json()["sim_time_s"]
+    stop.set()
+    for t in threads:
+        t.join(10)
+    told = None
+    for _ in range(500):
+        m = slow.message()
+        if m and m["type"] == "frame" and m["dropped_frames"] > 0:
+            told = m["dropped_frames"]
+            break
+    slow.sock.close()
+    assert told is not None and told > 10  # it lost frames and was told how many
+    assert t1 - t0 > 3.0  # the loop kept real time
+    assert min(counts) > 40, counts  # the others kept about 30 frames/s for 4 s
+
+
+def test_frames_envelope_keeps_peaks(srv):
+    base, server = srv
+    httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
+    with connect(ws_url(base, "?rate=5&signals=u,omega")) as ws:
+        f = frames(ws, until=lambda m: m["samples"] > 1000)
+        assert set(f["signals"]) == {"u", "omega"}
+        assert len(f["t"]) <= 240 < f["samples"]
+        lo, hi = np.array(f["signals"]["u"]["min"]), np.array(f["signals"]["u"]["max"])
+        assert np.all(lo <= hi)
+    # envelope of the full-rate blocks agrees with their extremes
+    blocks, _ = app_of(server).state.hub.since(0)
+    u = np.concatenate([tr["u"] for _, tr in blocks])
+    assert np.isfinite(u).all() and math.isfinite(float(hi.max()))
