@@ -149,6 +149,36 @@ def cmd_bench(args) -> None:
     _emit(args, d, format_bench(d))
 
 
+def cmd_trace(args) -> None:
+    from core.recording.csv_io import write_csv
+    from core.recording.mcap_io import csv_meta, info, read_recording
+
+    if args.action == "info":
+        d = info(args.file)
+        d.pop("metadata")
+        lines = [
+            f"{d['name']}: {d['samples']} samples, {d['duration_s']:.4f} s ({d['start_s']:.4f} .. {d['end_s']:.4f} s)"
+            f", {d['size_bytes']} bytes, library {d['library']}"
+            + (", RECOVERED after a crash" if d["recovered"] else "")
+        ]
+        lines += [f"  {t['topic']:12} {t['schema'] or '-':24} {t['messages']:>9} messages" for t in d["topics"]]
+        _emit(args, d, "\n".join(lines))
+        return
+    if not args.csv:
+        raise StribeckError("trace export needs --csv (the one export format so far)")
+    rec = read_recording(args.file)
+    out = Path(args.out) if args.out else Path(args.file).with_suffix(".csv")
+    write_csv(rec.trace, out, csv_meta(rec))
+    _emit(args, {"csv": str(out), "samples": len(rec.trace)}, f"wrote {len(rec.trace)} samples to {out}")
+
+
+def cmd_bench_capture(args) -> None:
+    from server.bench_capture import bench_capture, format_bench_capture
+
+    d = bench_capture(duration_s=args.duration)
+    _emit(args, d, format_bench_capture(d))
+
+
 def cmd_bench_server(args) -> None:
     from server.bench import bench_server, format_bench_server
 
@@ -205,6 +235,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--recordings", default="recordings", help="folder for captures")
     s.add_argument("--paramsets", default="paramsets", help="folder for saved parameter sets")
     s.add_argument("--speed", choices=("1", "10", "max"), default="1", help="x1, x10 or as fast as possible")
+    s = add("trace", cmd_trace, "what a recording holds (info) or convert it (export --csv)")
+    s.add_argument("action", choices=("info", "export"))
+    s.add_argument("file", help="an MCAP recording")
+    s.add_argument("--csv", action="store_true", help="export as the interchange CSV")
+    s.add_argument("--out", help="output file (default: FILE with .csv)")
+    s = add("bench-capture", cmd_bench_capture, "writer throughput and loop lateness during a full-rate capture")
+    s.add_argument("--duration", type=float, default=20.0, help="length of the live full-rate capture [s]")
     s = add("bench-server", cmd_bench_server, "lateness, round trip and frame rate with 1 and 10 websocket clients")
     s.add_argument("--seconds", type=float, default=10.0, help="length of each phase [s] (10 = the lateness window)")
     return p

@@ -238,6 +238,7 @@ class ClosedLoop:
                 "theta": out[OUT_THETA],
                 "x": out[OUT_THETA] * self.config.rig.travel_m_per_rev,
                 "u": out[OUT_U],
+                "i": out[OUT_U],  # the nominal amplifier is ideal: current = command
                 "friction_hat": out[OUT_FHAT],
                 "friction": out[OUT_FRICTION],
                 "error": w_ref - out[OUT_OMEGA],

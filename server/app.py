@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import hmac
+import io
 import json
 import logging
 import math
@@ -20,12 +21,16 @@ from urllib.parse import urlsplit
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 from pydantic import ValidationError
 from starlette.websockets import WebSocketDisconnect
 
 from core.errors import DataError, StribeckError
+from core.recording.csv_io import write_csv
+from core.recording.mcap_io import csv_meta, read_recording
+from core.recording.mcap_io import info as recording_info
 from server import commands as cm
+from server.capture import RECORDING_NAME, recover_partials
 from server.frames import FRAME_SIGNALS, EnvelopeCache, frame_signals
 from server.hub import Hub
 from server.live import LiveSettings
@@ -93,7 +98,10 @@ def create_app(cfg: ServeConfig) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         hub = Hub()
-        lt = LoopThread(hub, LiveSettings(speed=cfg.speed))
+        cfg.recordings.mkdir(parents=True, exist_ok=True)
+        app.state.recovered = recover_partials(cfg.recordings)  # captures cut short by a crash
+        lt = LoopThread(hub, LiveSettings(speed=cfg.speed), recordings=cfg.recordings)
+        lt.capture.writer.ensure_started()  # here, not at the first capture: spawning stalls its caller
         lt.start()
         while hub.seq == 0 and lt.is_alive():  # the first block (loads the compiled loop) is in
             await asyncio.sleep(0.01)
@@ -128,10 +136,10 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         if not authorized(request.headers.get("authorization")):
             raise HTTPException(401, "this server needs a token for commands: Authorization: Bearer <token>")
 
-    async def run(request: Request | None, command, lt: LoopThread | None = None) -> dict:
+    async def run(request: Request | None, command, lt: LoopThread | None = None, source: str = "rest") -> dict:
         lt = lt or request.app.state.loop
         try:
-            applied = await asyncio.wait_for(asyncio.wrap_future(lt.submit(command)), 10.0)
+            applied = await asyncio.wait_for(asyncio.wrap_future(lt.submit(command, source)), 10.0)
         except CommandError as exc:
             raise HTTPException(409, str(exc)) from None
         except TimeoutError:
@@ -191,6 +199,77 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         if tr is None:
             raise HTTPException(404, "no training yet")
         return tr.to_json()
+
+    # --- captures and recordings ----------------------------------------------------------
+    @app.post("/api/captures", dependencies=auth, summary="Arm a TRACE capture; returns its id")
+    async def arm_capture(request: Request, req: cm.CaptureRequest) -> dict:
+        return await run(request, req)
+
+    @app.get("/api/captures", summary="Armed, running and recent captures with their state")
+    async def list_captures(request: Request) -> list[dict]:
+        return request.app.state.hub.state().get("captures", [])
+
+    @app.get("/api/captures/{cid}")
+    async def get_capture(request: Request, cid: int) -> dict:
+        for c in request.app.state.hub.state().get("captures", []):
+            if c["id"] == cid:
+                return c
+        raise HTTPException(404, f"no capture {cid}")
+
+    @app.delete("/api/captures/{cid}", dependencies=auth, summary="Cancel a capture (a file being written is closed)")
+    async def cancel_capture(request: Request, cid: int) -> dict:
+        return await run(request, cm.CancelCaptureOp(op="cancel_capture", id=cid))
+
+    def recording_path(name: str) -> Path:
+        """The file ``name`` inside the recordings folder, or 404/400: no way out of it."""
+        if not RECORDING_NAME.match(name) or ".." in name:
+            raise HTTPException(400, "a recording name is letters, digits, '.', '_' or '-' and ends in .mcap")
+        folder = cfg.recordings.resolve()
+        path = folder / name
+        if path.is_symlink() or not path.is_file() or path.resolve().parent != folder:
+            raise HTTPException(404, f"no recording {name!r}")
+        return path
+
+    @app.get("/api/recordings", summary="Name, size, duration, samples, created, label, topics of each recording")
+    async def list_recordings() -> list[dict]:
+        out = []
+        for p in sorted(cfg.recordings.glob("*.mcap")):
+            if p.is_symlink() or not RECORDING_NAME.match(p.name):
+                continue
+            try:
+                i = recording_info(p)
+            except DataError as exc:
+                out.append({"name": p.name, "size_bytes": p.stat().st_size, "error": str(exc)})
+                continue
+            out.append(
+                {
+                    k: i[k]
+                    for k in ("name", "size_bytes", "duration_s", "samples", "created", "label", "topics", "recovered")
+                }
+            )
+        return out
+
+    @app.get("/api/recordings/{name}", summary="Download a recording (MCAP), or ?format=csv for the interchange CSV")
+    async def get_recording(name: str, format: str = Query("mcap", pattern="^(mcap|csv)$")):
+        path = recording_path(name)
+        if format == "mcap":
+            return FileResponse(path, media_type="application/octet-stream", filename=name)
+        try:
+            rec = await asyncio.to_thread(read_recording, path)
+        except DataError as exc:
+            raise HTTPException(422, str(exc)) from None
+        buf = io.StringIO()
+        write_csv(rec.trace, buf, csv_meta(rec))
+        return PlainTextResponse(
+            buf.getvalue(),
+            media_type="text/csv",
+            headers={"Content-Disposition": f'attachment; filename="{name[:-5]}.csv"'},
+        )
+
+    @app.delete("/api/recordings/{name}", dependencies=auth)
+    async def delete_recording(name: str) -> dict:
+        recording_path(name).unlink()
+        return {"deleted": name}
 
     # --- parameter sets -------------------------------------------------------------------
     def _get_set(name: str) -> dict:
@@ -341,7 +420,7 @@ def create_app(cfg: ServeConfig) -> FastAPI:
                     body = message.body
                     if isinstance(body, cm.LoadParamsetOp):
                         body = cm.ParamsPatch.model_validate(_get_set(body.name))
-                    result = await run(None, body, lt)
+                    result = await run(None, body, lt, source="ws")
                     await reply({"type": "ack", "id": message.id, **result})
                 except HTTPException as exc:
                     await reply({"type": "error", "id": message.id, "detail": exc.detail})

@@ -19,7 +19,8 @@ import queue
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -29,18 +30,24 @@ from core.experiments.identify import IdentificationResult, identify_procedure, 
 from core.experiments.train import Training, train
 from core.loop import ClosedLoop, LoopConfig
 from core.params import NOMINAL_FRICTION, NOMINAL_RIG
+from core.recording.names import LIBRARY
 from core.reference import Constant
 from core.trace import Trace
 from server import commands as cm
+from server.capture import CaptureEngine
 from server.hub import Hub
 from server.live import LiveSettings, apply_patch, settings_doc
+from server.paramsets import flatten
 
 log = logging.getLogger("stribeck.loop")
 
 BLOCK_S = 0.005
 """simulated length of one block when paced [s]: 200 blocks per second at x1"""
-BLOCK_MAX_SPEED_S = 0.05
+BLOCK_MAX_SPEED_S = 0.1
 """block length when running as fast as possible [s]"""
+SNAPSHOT_EVERY_S = 0.004
+"""the state snapshot is rebuilt at most this often [s] (and after every command): clients
+read it at up to 60 Hz; at max speed rebuilding it every block would cost more than the loop"""
 LATENESS_WINDOW = 2000
 """blocks over which lateness percentiles are taken"""
 
@@ -79,7 +86,14 @@ def _net_time(flags: np.ndarray, carry: int) -> tuple[int, int]:
 
 
 class LoopThread(threading.Thread):
-    def __init__(self, hub: Hub, settings: LiveSettings | None = None, rig=NOMINAL_RIG, friction=NOMINAL_FRICTION):
+    def __init__(
+        self,
+        hub: Hub,
+        settings: LiveSettings | None = None,
+        rig=NOMINAL_RIG,
+        friction=NOMINAL_FRICTION,
+        recordings: Path = Path("recordings"),
+    ):
         super().__init__(name="stribeck-loop", daemon=True)
         self.hub = hub
         self._commands: queue.Queue = queue.Queue()
@@ -112,16 +126,23 @@ class LoopThread(threading.Thread):
         self._anchor: tuple[float, float] | None = None
         self.cpu_s = 0.0
         self.blocks = 0
+        self.capture = CaptureEngine(recordings, rig.dt_s)
+        self._pending_events: list[dict] = []
+        self._snap: dict = {}
+        self._snap_wall = 0.0
+        self._mode_to: str | None = None
+        self._source = "api"
 
     # --- public, any thread --------------------------------------------------------------
-    def submit(self, command) -> cf.Future:
+    def submit(self, command, source: str = "api") -> cf.Future:
         """Queue a validated command (a model of :mod:`server.commands`); the future resolves to
-        :class:`Applied` once the loop applied it, or raises :class:`CommandError`."""
+        :class:`Applied` once the loop applied it, or raises :class:`CommandError`. ``source``
+        (rest, ws, panel) is logged with parameter changes."""
         fut: cf.Future = cf.Future()
         if self._stop_event.is_set():
             fut.set_exception(CommandError("the loop is shutting down"))
         else:
-            self._commands.put((command, fut))
+            self._commands.put((command, fut, source))
         return fut
 
     def shutdown(self, timeout_s: float = 5.0) -> None:
@@ -129,6 +150,7 @@ class LoopThread(threading.Thread):
         self._train_cancel.set()
         self.join(timeout_s)
         self._workers.shutdown(wait=False, cancel_futures=True)
+        self.capture.writer.stop()
 
     # --- the loop ------------------------------------------------------------------------
     def run(self) -> None:
@@ -145,10 +167,21 @@ class LoopThread(threading.Thread):
                 self.error = f"{type(exc).__name__}: {exc}"
                 self._safe_stop("internal error", self.error)
                 tr = self.loop.run(1)
-            self._track_cycles(tr)
+            cycle_starts = self._track_cycles(tr)
+            try:
+                self.capture.on_block(tr, self._capture_meta, self._mode_to, cycle_starts, self._pending_events)
+            except Exception as exc:  # a capture must never stop the loop
+                log.exception("capture engine failed")
+                self.error = f"capture: {type(exc).__name__}: {exc}"
+            self._pending_events = []
             self.cpu_s = time.thread_time() - cpu0
             self.blocks += 1
-            self.hub.publish(tr, self._snapshot(tr))
+            now = time.perf_counter()
+            if done or self._mode_to is not None or now - self._snap_wall >= SNAPSHOT_EVERY_S:
+                self._snap = self._snapshot(tr)
+                self._snap_wall = now
+            self._mode_to = None
+            self.hub.publish(tr, self._snap)
             # answered after the publish, so a caller then sees the change in the state
             for fut, applied in done:
                 fut.set_result(applied)
@@ -192,7 +225,36 @@ class LoopThread(threading.Thread):
         )
 
     def _event(self, kind: str, **detail) -> None:
-        self.events.append({"t_s": round(self.loop.t_s, 6), "kind": kind, **detail})
+        e = {"t_s": round(self.loop.t_s, 6), "kind": kind, **detail}
+        self.events.append(e)
+        self._pending_events.append(e)
+
+    def _capture_meta(self, c) -> tuple[dict, dict]:
+        """Metadata record and attachment of a capture's file, at its trigger."""
+        doc = settings_doc(self.s)
+        rig = {
+            **asdict(self.rig),
+            "J_prime_A_per_rps2": self.rig.J_prime_A_per_rps2,
+            "travel_m_per_rev": self.rig.travel_m_per_rev,
+        }
+        meta = {
+            "source": "sim",
+            "protocol": "",
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "software": LIBRARY,
+            "rig": rig,
+            "friction": {"model": type(self.friction).__name__, **asdict(self.friction)},
+            "fidelity": "nominal",
+            "effects": [],
+            "mode": self.mode,
+            "controller": self.loop.config.controller if self.mode != "track" else self.s.controller,
+            "gains": doc["gains"],
+            "network": doc["network"],
+            "reference": doc["reference"],
+            "capture": {"id": c.id, "file": c.file_index, **c.req.model_dump()},
+            "sample_interval_s": self.rig.dt_s * c.req.decimation,
+        }
+        return meta, doc
 
     # --- commands ------------------------------------------------------------------------
     def _apply_commands(self) -> list:
@@ -200,7 +262,7 @@ class LoopThread(threading.Thread):
         done = []
         while True:
             try:
-                cmd, fut = self._commands.get_nowait()
+                cmd, fut, self._source = self._commands.get_nowait()
             except queue.Empty:
                 break
             if not fut.set_running_or_notify_cancel():
@@ -217,7 +279,7 @@ class LoopThread(threading.Thread):
     def _drain_commands(self) -> None:
         while True:
             try:
-                _, fut = self._commands.get_nowait()
+                _, fut, _ = self._commands.get_nowait()
             except queue.Empty:
                 return
             if fut.set_running_or_notify_cancel():
@@ -239,6 +301,15 @@ class LoopThread(threading.Thread):
             self._home_gen = home_procedure(self.loop, block_steps=self._block_steps())
             self._event("home")
             return None
+        if isinstance(cmd, cm.CaptureRequest):
+            req = cm.CaptureRequest.model_validate(cmd.model_dump(exclude={"op"}))
+            return {"id": self.capture.arm(req)}
+        if isinstance(cmd, cm.CancelCaptureOp):
+            try:
+                self.capture.cancel(cmd.id)
+            except KeyError:
+                raise CommandError(f"no capture {cmd.id}") from None
+            return {"id": cmd.id}
         if isinstance(cmd, cm.ApplyTrainingOp):
             if self.training is None:
                 raise CommandError("no training result to apply: train first")
@@ -259,7 +330,9 @@ class LoopThread(threading.Thread):
                 self.loop.restart_reference()
                 self._cycle = {}
         changed = patch.model_dump(exclude_none=True, exclude={"op"})
-        self._event("params", changed=changed)
+        a, b = flatten(settings_doc(old)), flatten(settings_doc(new))
+        changes = [{"name": k, "old": a.get(k), "new": v} for k, v in b.items() if a.get(k) != v]
+        self._event("params", changed=changed, changes=changes, who=self._source)
         return {"changed": changed}
 
     def _set_mode(self, req: cm.ModeRequest) -> dict:
@@ -281,6 +354,7 @@ class LoopThread(threading.Thread):
             self.loop.restart_reference()
             self._cycle = {}
             self.cycle_rms = []
+        self._mode_to = req.mode
         self._event("mode", mode=req.mode, controller=self.s.controller)
         return {"mode": req.mode}
 
@@ -306,6 +380,8 @@ class LoopThread(threading.Thread):
             self._train_cancel.set()
             self._train_progress = {**self._train_progress, "state": "cancelled"}
         self._train_future = None
+        if self.mode != "idle":
+            self._mode_to = "idle"
         self.mode = "idle"
         self.activity = None
         self.loop.configure(self._config("open_loop", Constant(0.0)), reset_controller=True)
@@ -325,7 +401,7 @@ class LoopThread(threading.Thread):
                 self.hub.set_artifact("identification", self.identification)
                 self._ident_gen = None
                 self._event("identified", pairs=self.identification.pairs)
-                self.mode = "idle"
+                self.mode, self._mode_to = "idle", "idle"
                 self.loop.configure(self._config("open_loop"), reset_controller=True)
         if self.mode == "train" and self._train_future is not None:
             self._drain_training_progress()
@@ -354,7 +430,7 @@ class LoopThread(threading.Thread):
 
     def _finish_training(self) -> None:
         fut, self._train_future = self._train_future, None
-        self.mode = "idle"
+        self.mode, self._mode_to = "idle", "idle"
         try:
             self.training = fut.result()
         except Exception as exc:  # reported, not raised
@@ -418,15 +494,17 @@ class LoopThread(threading.Thread):
             self._safe_stop("saturation", f"current at the {self.rig.i_max_A} A clamp for a net {peak * dt:.2f} s")
 
     # --- tracking figures ------------------------------------------------------------------
-    def _track_cycles(self, tr: Trace) -> None:
+    def _track_cycles(self, tr: Trace) -> list[int]:
+        """Accumulate the cycle RMS; returns the indices in ``tr`` where a cycle starts."""
         if self.mode != "track" or self.activity is not None:
-            return
+            return []
         ref = self.loop.config.reference
         period = getattr(ref, "period_s", 2 * math.pi / 2.5)
         t_ref = tr["t"] - self.loop.ref_k0 * self.rig.dt_s
         idx = np.floor(t_ref / period + 1e-9).astype(np.int64)
         e2 = tr["error"] ** 2
         c = self._cycle
+        starts = [int(i) for i in np.flatnonzero(np.diff(np.concatenate([[c.get("index", -1)], idx])) != 0)]
         for j in np.unique(idx):
             sel = idx == j
             if c and c["index"] != j:
@@ -437,6 +515,7 @@ class LoopThread(threading.Thread):
             c["sum"] += float(e2[sel].sum())
             c["n"] += int(sel.sum())
         self._cycle = c
+        return starts
 
     # --- state -----------------------------------------------------------------------------
     def _snapshot(self, tr: Trace) -> dict:
@@ -478,5 +557,6 @@ class LoopThread(threading.Thread):
             "identification": ident,
             "training": {k: v for k, v in tp.items() if k != "sse_per_epoch"},
             "params": settings_doc(self.s),
+            "captures": self.capture.snapshot(),
             "events": list(self.events)[-20:],
         }

@@ -1,0 +1,1 @@
+"""Recordings: MCAP traces (write, read, recover, check) and the interchange CSV of RIG.md."""
