@@ -54,6 +54,8 @@ class ServeConfig:
     speed: str = "1"
     recordings: Path = Path("recordings")
     paramsets: Path = Path("paramsets")
+    panel_port: int | None = None
+    """the viser panel's port; None = no panel"""
     allowed_origins: tuple[str, ...] = ()
     """extra origins (scheme://host:port) allowed on the websocket, beyond loopback and host"""
 
@@ -106,9 +108,24 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         while hub.seq == 0 and lt.is_alive():  # the first block (loads the compiled loop) is in
             await asyncio.sleep(0.01)
         app.state.hub, app.state.loop, app.state.clients = hub, lt, {}
+        app.state.panel = None
+        if cfg.panel_port is not None:
+            from web.panel import Panel
+
+            app.state.panel = Panel(
+                lt,
+                hub,
+                host=cfg.host,
+                port=cfg.panel_port,
+                token=cfg.token,
+                recordings=cfg.recordings,
+                paramsets=cfg.paramsets,
+            )
         try:
             yield
         finally:
+            if app.state.panel is not None:
+                app.state.panel.stop()
             lt.shutdown()
 
     app = FastAPI(

@@ -42,6 +42,10 @@ class Server(uvicorn.Server):
         await super().startup(sockets)
         if self.announce and self.started:
             print(self.announce, flush=True)
+            panel = getattr(self.config.loaded_app, "app", self.config.loaded_app).state.panel
+            if panel is not None:
+                host = self.config.host
+                print(f"stribeck: panel on http://{host}:{panel.port}", flush=True)
 
 
 def make_server(cfg: ServeConfig, log_level: str = "warning") -> Server:
@@ -70,12 +74,11 @@ def serve(args) -> int:
         speed=args.speed,
         recordings=Path(args.recordings),
         paramsets=Path(args.paramsets),
+        panel_port=None if args.no_panel else args.panel_port,
     )
     server = make_server(cfg)
     server.announce = f"stribeck: API on http://{cfg.host}:{cfg.port}/api (docs: /docs, websocket: /ws)" + (
         "; commands need the token" if token else ""
     )
-    if not args.no_panel:
-        print("stribeck: the panel comes with the panel issue; serving the API only", flush=True)
     server.run()
     return 0 if server.started else 1

@@ -1,0 +1,201 @@
+"""The panel in a real browser: Playwright drives Debian's chromium against a served page."""
+
+import socket
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from serverutil import app_of, running_server, wait_state
+
+playwright = pytest.importorskip("playwright.sync_api")
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
+T = 30_000  # ms: generous, the page draws through a software renderer
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not Path(CHROMIUM).exists():
+        pytest.fail("Debian's chromium is not installed (apt-get install chromium)")
+    with playwright.sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            tempfile.mkdtemp(),
+            executable_path=CHROMIUM,
+            args=ARGS,
+            viewport={"width": 1400, "height": 900},
+            accept_downloads=True,
+        )
+        yield ctx
+        ctx.close()
+
+
+@pytest.fixture
+def served(tmp_path):
+    with running_server(tmp_path, panel_port=free_port()) as (base, server):
+        panel = app_of(server).state.panel
+        yield base, f"http://127.0.0.1:{panel.port}", tmp_path
+
+
+def open_page(browser, url):
+    page = browser.new_page()
+    page.goto(url)
+    page.get_by_text("simulated robot drive with friction").wait_for(timeout=T)
+    return page
+
+
+def display(page, name: str) -> str:
+    return page.locator(f"[data-display='{name}']").inner_text(timeout=T)
+
+
+def until(fn, timeout_s=30.0, what="condition"):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        v = fn()
+        if v:
+            return v
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_page_loads_and_is_drawn(browser, served):
+    _, url, _ = served
+    page = open_page(browser, url)
+    page.locator("canvas").first.wait_for(timeout=T)
+    time.sleep(3)  # let the scene render a few frames
+    ARTIFACTS.mkdir(exist_ok=True)
+    shot = ARTIFACTS / "panel.png"
+    page.screenshot(path=str(shot))
+    from matplotlib.image import imread
+
+    img = imread(shot)[..., :3]
+    w = img.shape[1]
+    scene, panel = img[:, : int(w * 0.6)], img[:, int(w * 0.72) :]
+    assert scene.std() > 0.02 and panel.std() > 0.02  # the 3-D canvas and the panel both drawn
+    assert len(np.unique((scene * 255).astype(int).reshape(-1, 3), axis=0)) > 50
+    for tab in ("Experiment", "Gains", "Network", "Plots", "Capture", "Recordings", "Sets"):
+        assert page.get_by_role("tab", name=tab).count() == 1
+    page.close()
+
+
+def test_slider_changes_the_gain_on_the_server(browser, served):
+    base, url, _ = served
+    httpx.patch(f"{base}/api/params", json={"controller": "pid"})
+    page = open_page(browser, url)
+    page.get_by_role("tab", name="Gains").click()
+    slider = page.get_by_role("slider").first
+    slider.wait_for(timeout=T)
+    until(lambda: slider.get_attribute("aria-valuenow") == "0.01", what="the slider shows kp")
+    slider.focus()
+    for _ in range(5):
+        page.keyboard.press("ArrowRight")
+    until(
+        lambda: abs(httpx.get(f"{base}/api/params").json()["gains"]["pid"]["kp"] - 0.0105) < 1e-9,
+        what="kp to reach 0.0105 on the server (five steps of 1e-4)",
+    )
+    kp = 0.0105
+    field = page.get_by_label("kp value")
+    until(lambda: abs(float(field.input_value()) - kp) < 1e-9, what="the number field to follow")
+    page.close()
+
+
+def test_track_fills_the_rms_display_and_stop_zeroes_the_current(browser, served):
+    base, url, _ = served
+    httpx.patch(f"{base}/api/params", json={"speed": "10", "controller": "nfl"})
+    page = open_page(browser, url)
+    page.get_by_role("button", name="Track").click()
+    wait_state(base, lambda s: s["mode"] == "track")
+    until(
+        lambda: display(page, "cycles") not in ("0", "1") and display(page, "mean-rms") != "-",
+        timeout_s=60,
+        what="the cycle RMS display",
+    )
+    assert float(display(page, "mean-rms")) == pytest.approx(0.76, rel=0.15)
+    page.get_by_role("button", name="STOP").click()
+    st = wait_state(base, lambda s: s["mode"] == "idle")
+    assert st["signals"]["u"] == 0.0
+    until(lambda: display(page, "mode") == "idle", what="the display to show idle")
+    page.close()
+
+
+def test_capture_from_the_page_downloads_and_views(browser, served):
+    base, url, tmp = served
+    httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
+    page = open_page(browser, url)
+    page.get_by_role("tab", name="Capture").click()
+    length = page.get_by_label("Length [s]")
+    length.fill("0.5")
+    length.press("Tab")
+    until(lambda: app_of_value(page, "Length [s]") == "0.5", what="the length field")
+    time.sleep(0.5)
+    page.get_by_role("button", name="Arm capture").click()
+    st = wait_state(base, lambda s: any(c["state"] == "done" for c in s["captures"]), timeout_s=60)
+    name = st["captures"][0]["recording"]
+    page.get_by_role("tab", name="Recordings").click()
+    page.get_by_role("button", name="Refresh list").click()
+    time.sleep(1.0)
+    with page.expect_download(timeout=T) as dl:
+        page.get_by_role("button", name="Download MCAP").click()
+    saved = tmp / "downloaded.mcap"
+    dl.value.save_as(saved)
+    assert dl.value.suggested_filename == name
+    from mcapcheck import check_structure
+
+    from core.recording.mcap_io import read_recording
+
+    check_structure(saved)
+    assert len(read_recording(saved).trace) == 5000
+    page.get_by_role("button", name="Open in viewer").click()
+    page.get_by_text("recording viewer").wait_for(timeout=T)
+    page.close()
+
+
+def app_of_value(page, label: str) -> str:
+    return page.get_by_label(label).input_value()
+
+
+def test_two_pages_see_each_others_changes(browser, served):
+    base, url, _ = served
+    a, b = open_page(browser, url), open_page(browser, url)
+    for p in (a, b):
+        p.get_by_role("tab", name="Gains").click()
+    field_a = a.get_by_label("kv value")
+    field_a.fill("432")
+    field_a.press("Enter")
+    until(lambda: httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == 432.0, what="kv on the server")
+    until(lambda: b.get_by_label("kv value").input_value() == "432", what="the other page to show kv")
+    a.close()
+    b.close()
+
+
+def test_out_of_range_value_is_refused_visibly(browser, served):
+    base, url, _ = served
+    page = open_page(browser, url)
+    page.get_by_role("tab", name="Gains").click()
+    field = page.get_by_label("kv value")
+    field.fill("123456")
+    field.press("Enter")
+    page.get_by_text("Refused").first.wait_for(timeout=T)
+    assert "outside" in page.get_by_text("outside").first.inner_text()
+    time.sleep(0.5)
+    assert httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == 500.0
+    until(lambda: page.get_by_label("kv value").input_value() == "500", what="the field to be reset")
+    page.close()

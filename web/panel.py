@@ -1,0 +1,675 @@
+"""The COCKPIT panel, built with viser: experiment control, gains, network, displays, live
+plots, the 3-D rig, TRACE captures, recordings and their viewer, parameter sets.
+
+Threads: viser runs its own event loop thread and calls plain ``def`` callbacks on its
+thread pool. Callbacks never touch the simulation: they build the same pydantic commands
+as the API (:mod:`server.commands`) and submit them to the loop thread, which validates and
+applies them. The sync thread (:meth:`Panel._sync`) reads the hub's snapshots and blocks and
+sets the widgets; a callback fired by such an update sees the value already equals the
+server's and does nothing. The GUI is shared by every browser, so a change made in one
+page shows in all; with a token set, a browser must enter it before it may change anything.
+"""
+
+from __future__ import annotations
+
+import hmac
+import io
+import logging
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import viser
+import viser.uplot as up
+from pydantic import ValidationError
+
+from core.control import GAIN_RANGES, GAIN_UNITS
+from core.errors import DataError, StribeckError
+from core.network.model import make_weights
+from core.recording.csv_io import write_csv
+from core.recording.mcap_io import csv_meta, read_recording
+from core.trace import Trace
+from server import commands as cm
+from server.capture import RECORDING_NAME
+from server.hub import Hub
+from server.loop_thread import CommandError, LoopThread
+from server.paramsets import ParamSets, diff
+from web.plots import RollingEnvelope, friction_curve
+from web.scene import RigScene
+
+log = logging.getLogger("stribeck.panel")
+
+WINDOW_S = 5.0
+"""live plots show the last few seconds"""
+PLOT_BUCKETS = 400
+SYNC_HZ = 20.0
+LIN = {"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)}
+"""uPlot treats x as a date unless told"""
+SIGNALS = ["u", "omega", "omega_ref", "theta", "x", "i", "friction_hat", "error"]
+GAIN_STEPS = {"kp": 1e-4, "ki": 1e-3, "kd": 1e-4, "n": 1.0, "kv": 1.0}
+SLIDER_MAX = {
+    ("pid", "kp"): 0.1,
+    ("pid", "ki"): 1.0,
+    ("pid", "kd"): 0.05,
+    ("pid", "n"): 1000.0,
+    ("pi", "kp"): 1.0,
+    ("pi", "ki"): 50.0,
+    ("nfl", "kp"): 5000.0,
+    ("nfl", "kv"): 2000.0,
+}
+"""slider spans (the number fields beside them accept the full validated range)"""
+
+
+class Panel:
+    def __init__(
+        self, lt: LoopThread, hub: Hub, *, host: str, port: int, token: str | None, recordings: Path, paramsets: Path
+    ) -> None:
+        self.lt, self.hub, self.token = lt, hub, token
+        self.recordings, self.sets = Path(recordings), ParamSets(paramsets)
+        self.server = viser.ViserServer(host=host, port=port, label="stribeck", verbose=False)
+        self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        self._authorized: set[int] = set()
+        self._stop = threading.Event()
+        self._env = RollingEnvelope(["omega", "omega_ref", "error", "u", "friction_hat"], WINDOW_S, PLOT_BUCKETS)
+        self._seq = hub.seq
+        self._last_ident = None
+        self._viewer_traces: list[Trace] = []
+        self.scene = RigScene(self.server)
+        self._build()
+        self._thread = threading.Thread(target=self._sync, name="stribeck-panel-sync", daemon=True)
+        self._thread.start()
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.server.stop()
+
+    # --- the command path --------------------------------------------------------------
+    def _allowed(self, client) -> bool:
+        if not self.token or (client is not None and client.client_id in self._authorized):
+            return True
+        if client is not None:
+            client.add_notification(
+                "Refused",
+                "This server needs the token: enter it under Experiment > Access.",
+                color="red",
+                auto_close_seconds=5.0,
+            )
+        return False
+
+    def _send(self, client, command) -> dict | None:
+        """Submit through the loop's validated path; errors come back as a visible message."""
+        if not self._allowed(client):
+            return None
+        try:
+            applied = self.lt.submit(command, source="panel").result(10)
+            return {"applied_at_s": applied.applied_at_s, **applied.detail}
+        except (CommandError, StribeckError, ValueError) as exc:
+            if client is not None:
+                client.add_notification("Refused", str(exc), color="red", auto_close_seconds=6.0)
+            return None
+
+    def _patch(self, client, **fields) -> dict | None:
+        try:
+            patch = cm.ParamsPatch.model_validate(fields)
+        except ValidationError as exc:
+            msg = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()[:3])
+            if client is not None:
+                client.add_notification("Refused", msg, color="red", auto_close_seconds=6.0)
+            return None
+        return self._send(client, patch)
+
+    # --- layout ------------------------------------------------------------------------
+    def _build(self) -> None:
+        gui = self.server.gui
+        gui.add_markdown("**stribeck** - simulated robot drive with friction")
+        self.display = gui.add_html(self._display_html({}))
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Experiment"):
+            self._build_experiment(gui)
+        with tabs.add_tab("Gains"):
+            self._build_gains(gui)
+        with tabs.add_tab("Network"):
+            self._build_network(gui)
+        with tabs.add_tab("Plots"):
+            self._build_plots(gui)
+        with tabs.add_tab("Capture"):
+            self._build_capture(gui)
+        with tabs.add_tab("Recordings"):
+            self._build_recordings(gui)
+        with tabs.add_tab("Sets"):
+            self._build_sets(gui)
+
+    def _build_experiment(self, gui) -> None:
+        self.mode_buttons = gui.add_button_group("Mode", ("Identify", "Train", "Track"))
+        self.mode_buttons.on_click(lambda e: self._send(e.client, cm.ModeRequest(mode=e.target.value.lower())))
+        self.stop_button = gui.add_button("STOP", color="red", icon=None)
+        self.stop_button.on_click(lambda e: self._send(e.client, cm.StopOp(op="stop")))
+        self.home_button = gui.add_button("Home")
+        self.home_button.on_click(lambda e: self._send(e.client, cm.HomeOp(op="home")))
+        self.status = gui.add_markdown("mode: idle")
+        self.controller = gui.add_dropdown("Controller", ("pid", "nfl", "pi", "open_loop"), initial_value="nfl")
+        self.controller.on_update(self._on_controller)
+        self.ref_kind = gui.add_dropdown("Reference", ("paper", "sine", "constant", "step"), initial_value="paper")
+        self.ref_amp = gui.add_number("Amplitude [rps]", 12.0, min=-25.0, max=25.0, step=0.1)
+        self.ref_freq = gui.add_number("Frequency [rad/s]", 2.5, min=0.01, max=200.0, step=0.01)
+        self.ref_value = gui.add_number("Value [rps]", 1.0, min=-25.0, max=25.0, step=0.1)
+        self.ref_at = gui.add_number("Step at [s]", 0.0, min=0.0, max=1e4, step=0.1)
+        apply_ref = gui.add_button("Apply reference")
+        apply_ref.on_click(self._on_reference)
+        self.speed = gui.add_button_group("Speed", ("x1", "x10", "max"))
+        self.speed.on_click(lambda e: self._patch(e.client, speed=e.target.value.lstrip("x")))
+        self.u_ref = gui.add_number("Open-loop current [A]", 0.0, min=-1.5, max=1.5, step=0.001)
+        self.u_ref.on_update(
+            lambda e: self._number_patch(e, self.u_ref, "u_ref_A", -1.5, 1.5, lambda v: {"u_ref_A": v})
+        )
+        gui.add_markdown("**Identification**")
+        self.ident_bar = gui.add_progress_bar(0.0)
+        gui.add_markdown("**Training** (Levenberg-Marquardt)")
+        self.train_bar = gui.add_progress_bar(0.0)
+        self.train_text = gui.add_markdown("not trained")
+        apply_trained = gui.add_button("Apply trained weights")
+        apply_trained.on_click(lambda e: self._send(e.client, cm.ApplyTrainingOp(op="apply_training")))
+        self.trip_text = gui.add_markdown("")
+        if self.token:
+            with gui.add_folder("Access"):
+                tok = gui.add_text("Token", "")
+                tok.on_update(lambda e: self._on_token(e, tok))
+
+    def _on_token(self, e, handle) -> None:
+        if e.client is None:
+            return
+        if hmac.compare_digest(handle.value.encode(), (self.token or "").encode()):
+            self._authorized.add(e.client.client_id)
+            e.client.add_notification(
+                "Access", "Token accepted: this page may change the experiment.", auto_close_seconds=3.0
+            )
+
+    def _on_controller(self, e) -> None:
+        if e.target.value != self.hub.state().get("params", {}).get("controller"):
+            self._patch(e.client, controller=e.target.value)
+
+    def _on_reference(self, e) -> None:
+        kind = self.ref_kind.value
+        doc = {"kind": kind}
+        if kind == "sine":
+            doc |= {"amplitude_rps": self.ref_amp.value, "frequency_rad_s": self.ref_freq.value}
+        elif kind == "constant":
+            doc |= {"value_rps": self.ref_value.value}
+        elif kind == "step":
+            doc |= {"value_rps": self.ref_value.value, "at_s": self.ref_at.value}
+        self._patch(e.client, reference=doc)
+
+    def _number_patch(self, e, handle, what: str, lo: float, hi: float, make) -> None:
+        """A typed value: out of range is refused with a message and the field reset."""
+        v = handle.value
+        current = self._current(what)
+        if current is not None and v == current:
+            return
+        if not (lo <= v <= hi):
+            if e.client is not None:
+                e.client.add_notification(
+                    "Refused",
+                    f"{what} = {v} is outside [{lo}, {hi}]; kept {current}",
+                    color="red",
+                    auto_close_seconds=6.0,
+                )
+            handle.value = current
+            return
+        if self._patch(e.client, **make(v)) is None and current is not None:
+            handle.value = current
+
+    def _current(self, what: str):
+        p = self.hub.state().get("params", {})
+        node = p
+        for part in what.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return None
+            node = node[part]
+        return node
+
+    def _build_gains(self, gui) -> None:
+        self.gain_widgets: dict[tuple[str, str], tuple] = {}
+        self.gain_folders = {}
+        for ctrl in ("pid", "pi", "nfl"):
+            with gui.add_folder(f"{ctrl.upper()} gains") as folder:
+                self.gain_folders[ctrl] = folder
+                for g, (lo, _hi) in GAIN_RANGES[ctrl].items():
+                    unit = GAIN_UNITS[ctrl][g]
+                    smax = SLIDER_MAX[ctrl, g]
+                    slider = gui.add_slider(
+                        f"{g} [{unit}]", min=0.0 if lo == 0 else lo, max=smax, step=GAIN_STEPS[g], initial_value=lo
+                    )
+                    # no min/max on the field: a typed value outside the range reaches the server's
+                    # validation and is refused there with a message (the browser would clamp it)
+                    number = gui.add_number(f"{g} value", lo, step=GAIN_STEPS[g])
+                    slider.on_update(lambda e, c=ctrl, g=g, h=slider: self._on_gain(e, c, g, h))
+                    number.on_update(lambda e, c=ctrl, g=g, h=number: self._on_gain(e, c, g, h))
+                    self.gain_widgets[ctrl, g] = (slider, number)
+        with gui.add_folder("Presets"):
+            for name in ("paper-sim", "paper-exp"):
+                b = gui.add_button(name)
+                b.on_click(lambda e, n=name: self._load_set(e.client, n))
+            reset = gui.add_button("Reset to paper-sim")
+            reset.on_click(lambda e: self._load_set(e.client, "paper-sim"))
+
+    def _on_gain(self, e, ctrl: str, g: str, handle) -> None:
+        lo, hi = GAIN_RANGES[ctrl][g]
+        self._number_patch(e, handle, f"gains.{ctrl}.{g}", lo, hi, lambda v: {"gains": {ctrl: {g: v}}})
+
+    def _build_network(self, gui) -> None:
+        names = ("Stribeck", "viscous", "sign")
+        self.w1: dict[tuple[int, int], tuple] = {}
+        with gui.add_folder("W1 [1/rps] and pruning"):
+            for i in range(3):
+                for j in range(2):
+                    inp = "w_k" if j == 0 else "w_k-1"
+                    on = gui.add_checkbox(f"{names[i]} <- {inp}", False)
+                    val = gui.add_number(f"W1[{i}][{j}]", 0.0, min=-1e7, max=1e7, step=1e-4)
+                    on.on_update(lambda e, i=i, j=j, h=on: self._on_mask(e, i, j, h))
+                    val.on_update(lambda e, i=i, j=j, h=val: self._on_weight(e, "W1", (i, j), h, 1e7))
+                    self.w1[i, j] = (on, val)
+        with gui.add_folder("W2 [A]"):
+            self.w2 = []
+            for i in range(3):
+                val = gui.add_number(f"W2[{i}] ({names[i]})", 0.0, min=-1e3, max=1e3, step=1e-4)
+                val.on_update(lambda e, i=i, h=val: self._on_weight(e, "W2", (i,), h, 1e3))
+                self.w2.append(val)
+        self.curve = gui.add_uplot(
+            friction_curve(self.lt.s.weights),
+            (
+                up.Series(label="omega [rps]"),
+                up.Series(label="F_hat [A]", stroke="#1f77b4", width=2),
+                up.Series(label="identification [A]", stroke="#000", width=0, points={"show": True, "size": 5}),
+            ),
+            title="friction curve F_hat(omega) (Fig. 5)",
+            aspect=1.4,
+            scales=LIN,
+        )
+        self._curve_key = None
+
+    def _on_mask(self, e, i: int, j: int, handle) -> None:
+        net = self._current("network")
+        if net is None or bool(net["mask"][i][j]) == handle.value:
+            return
+        mask = [list(r) for r in net["mask"]]
+        mask[i][j] = int(handle.value)
+        self._patch(e.client, network={"mask": mask})
+
+    def _on_weight(self, e, which: str, idx: tuple, handle, limit: float) -> None:
+        net = self._current("network")
+        if net is None:
+            return
+        arr = np.array(net[which], dtype=float)
+        if arr[idx] == handle.value:
+            return
+        if not (-limit <= handle.value <= limit):
+            if e.client is not None:
+                e.client.add_notification(
+                    "Refused", f"{which}{list(idx)} must be within +-{limit:g}", color="red", auto_close_seconds=6.0
+                )
+            handle.value = float(arr[idx])
+            return
+        arr[idx] = handle.value
+        if self._patch(e.client, network={which: arr.tolist()}) is None:
+            handle.value = float(np.array(net[which])[idx])
+
+    def _build_plots(self, gui) -> None:
+        self.plot_w = _plot(gui, "velocity", ["omega [rps]", "omega_ref [rps]"], ["#d62728", "#333"], 2.0)
+        self.plot_e = _plot(gui, "error", ["error [rps]"], ["#9467bd"], 2.4)
+        self.plot_u = _plot(gui, "current", ["u [A]", "F_hat [A]"], ["#1f77b4", "#ff7f0e"], 2.0)
+
+    def _build_capture(self, gui) -> None:
+        self.cap_signals = {s: gui.add_checkbox(s, s in ("u", "omega", "omega_ref", "x")) for s in SIGNALS}
+        self.cap_decim = gui.add_number("Decimation", 1, min=1, max=10000, step=1)
+        self.cap_len = gui.add_number("Length [s]", 2.0, min=0.001, max=3600.0, step=0.1)
+        self.cap_pre = gui.add_number("Pre-trigger [s]", 0.0, min=0.0, max=10.0, step=0.1)
+        self.cap_trig = gui.add_dropdown("Trigger", ("immediate", "level", "mode", "cycle"), initial_value="immediate")
+        self.cap_sig = gui.add_dropdown("Level signal", tuple(SIGNALS), initial_value="omega")
+        self.cap_level = gui.add_number("Level", 0.0, min=-1e6, max=1e6, step=0.01)
+        self.cap_edge = gui.add_dropdown("Edge", ("rising", "falling", "either"), initial_value="rising")
+        self.cap_mode = gui.add_dropdown("Mode to", ("track", "identify", "train", "idle"), initial_value="track")
+        self.cap_repeat = gui.add_number("Repeat", 1, min=1, max=1000, step=1)
+        self.cap_label = gui.add_text("Label", "panel")
+        arm = gui.add_button("Arm capture")
+        arm.on_click(self._on_arm)
+        self.cap_status = gui.add_markdown("no capture")
+
+    def _on_arm(self, e) -> None:
+        kind = self.cap_trig.value
+        trig = {"kind": kind}
+        if kind == "level":
+            trig |= {"signal": self.cap_sig.value, "level": float(self.cap_level.value), "edge": self.cap_edge.value}
+        elif kind == "mode":
+            trig |= {"to": self.cap_mode.value}
+        try:
+            req = cm.CaptureRequest.model_validate(
+                {
+                    "signals": [s for s, h in self.cap_signals.items() if h.value],
+                    "decimation": int(self.cap_decim.value),
+                    "length_s": float(self.cap_len.value),
+                    "pretrigger_s": float(self.cap_pre.value),
+                    "trigger": trig,
+                    "repeat": int(self.cap_repeat.value),
+                    "label": self.cap_label.value,
+                }
+            )
+        except ValidationError as exc:
+            if e.client is not None:
+                e.client.add_notification("Refused", str(exc.errors()[0]["msg"]), color="red", auto_close_seconds=6)
+            return
+        r = self._send(e.client, req)
+        if r and e.client is not None:
+            e.client.add_notification("Capture", f"capture {r['id']} armed", auto_close_seconds=3.0)
+
+    def _build_recordings(self, gui) -> None:
+        self.rec_list = gui.add_dropdown("Recording", ("(none)",), initial_value="(none)")
+        self.rec_other = gui.add_dropdown("Overlay with", ("(none)",), initial_value="(none)")
+        refresh = gui.add_button("Refresh list")
+        refresh.on_click(lambda e: self._refresh_recordings())
+        dl = gui.add_button("Download MCAP")
+        dl.on_click(lambda e: self._download(e.client, csv=False))
+        dlc = gui.add_button("Download CSV")
+        dlc.on_click(lambda e: self._download(e.client, csv=True))
+        view = gui.add_button("Open in viewer")
+        view.on_click(self._on_view)
+        delete = gui.add_button("Delete", color="red")
+        delete.on_click(self._on_delete)
+        self.rec_info = gui.add_markdown("")
+        z = np.zeros(2)
+        self.viewer = gui.add_uplot(
+            (z, z, z),
+            (
+                up.Series(label="t - trigger [s]"),
+                up.Series(label="omega A [rps]", stroke="#d62728"),
+                up.Series(label="omega B [rps]", stroke="#1f77b4"),
+            ),
+            title="recording viewer",
+            aspect=1.8,
+            visible=False,
+            scales=LIN,
+        )
+        self.viewer_rms = gui.add_markdown("")
+        self._refresh_recordings()
+
+    def _recording_names(self) -> list[str]:
+        if not self.recordings.is_dir():
+            return []
+        return sorted(
+            (p.name for p in self.recordings.glob("*.mcap") if RECORDING_NAME.match(p.name) and not p.is_symlink()),
+            reverse=True,
+        )
+
+    def _refresh_recordings(self) -> None:
+        names = self._recording_names() or ["(none)"]
+        for dd in (self.rec_list, self.rec_other):
+            keep = dd.value if dd.value in names else names[0]
+            dd.options = tuple(names if dd is self.rec_list else ["(none)", *[n for n in names if n != "(none)"]])
+            dd.value = keep if keep in dd.options else dd.options[0]
+
+    def _selected(self, client, name: str) -> Path | None:
+        path = self.recordings / name
+        if name == "(none)" or not RECORDING_NAME.match(name) or path.is_symlink() or not path.is_file():
+            if client is not None:
+                client.add_notification("Recordings", "choose a recording first", auto_close_seconds=4.0)
+            return None
+        return path
+
+    def _download(self, client, csv: bool) -> None:
+        path = self._selected(client, self.rec_list.value)
+        if path is None or client is None:
+            return
+        if not csv:
+            client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
+            return
+        try:
+            rec = read_recording(path)
+        except DataError as exc:
+            client.add_notification("Recordings", str(exc), color="red", auto_close_seconds=6.0)
+            return
+        buf = io.StringIO()
+        write_csv(rec.trace, buf, csv_meta(rec))
+        client.send_file_download(path.name[:-5] + ".csv", buf.getvalue().encode(), save_immediately=True)
+
+    def _on_delete(self, e) -> None:
+        path = self._selected(e.client, self.rec_list.value)
+        if path is not None and self._allowed(e.client):
+            path.unlink()
+            self._refresh_recordings()
+
+    def _on_view(self, e) -> None:
+        names = [self.rec_list.value, self.rec_other.value]
+        traces, rms = [], []
+        for n in names:
+            if n == "(none)":
+                continue
+            path = self._selected(e.client, n)
+            if path is None:
+                return
+            try:
+                rec = read_recording(path)
+            except DataError as exc:
+                if e.client is not None:
+                    e.client.add_notification("Viewer", str(exc), color="red", auto_close_seconds=6.0)
+                return
+            trig = next((ev["t"] for ev in rec.events if ev["kind"] == "trigger"), rec.trace["t"][0])
+            traces.append((n, rec.trace, trig))
+        if not traces:
+            return
+        grid = np.unique(np.concatenate([tr["t"] - trig for _, tr, trig in traces]))
+        if grid.size > 4000:
+            grid = np.linspace(grid[0], grid[-1], 4000)
+        series = []
+        for n, tr, trig in traces:
+            sig = tr["omega"] if "omega" in tr.signals else next(iter(v for k, v in tr.signals.items() if k != "t"))
+            series.append(np.interp(grid, tr["t"] - trig, sig, left=np.nan, right=np.nan))
+            if "omega" in tr.signals and "omega_ref" in tr.signals:
+                period = 2 * np.pi / 2.5
+                e2 = (tr["omega_ref"] - tr["omega"]) ** 2
+                idx = np.floor((tr["t"] - tr["t"][0]) / period).astype(int)
+                cyc = [float(np.sqrt(e2[idx == j].mean())) for j in np.unique(idx)]
+                rms.append(f"| {n} | {len(cyc)} | " + ", ".join(f"{c:.3f}" for c in cyc[:20]) + " |")
+        while len(series) < 2:
+            series.append(np.full(grid.size, np.nan))
+        self.viewer.data = (grid, *series[:2])
+        self.viewer.visible = True
+        self.viewer_rms.content = (
+            "| recording | cycles | RMS per cycle [rps] |\n|---|---|---|\n" + "\n".join(rms) if rms else ""
+        )
+
+    def _build_sets(self, gui) -> None:
+        self.set_list = gui.add_dropdown(
+            "Parameter set", tuple(s["name"] for s in self.sets.list()), initial_value="paper-sim"
+        )
+        self.set_name = gui.add_text("Save as", "my-set")
+        save = gui.add_button("Save current")
+        save.on_click(self._on_save_set)
+        load = gui.add_button("Load")
+        load.on_click(lambda e: self._load_set(e.client, self.set_list.value))
+        compare = gui.add_button("Compare with current")
+        compare.on_click(self._on_compare)
+        self.set_diff = gui.add_markdown("")
+
+    def _load_set(self, client, name: str) -> None:
+        try:
+            doc = self.sets.get(name)
+        except (KeyError, DataError, ValidationError) as exc:
+            if client is not None:
+                client.add_notification("Sets", f"cannot load {name}: {exc}", color="red", auto_close_seconds=6.0)
+            return
+        self._patch(client, **doc)
+
+    def _on_save_set(self, e) -> None:
+        if not self._allowed(e.client):
+            return
+        try:
+            self.sets.save(self.set_name.value, self.hub.state()["params"])
+        except (DataError, ValidationError) as exc:
+            if e.client is not None:
+                e.client.add_notification("Sets", str(exc), color="red", auto_close_seconds=6.0)
+            return
+        self.set_list.options = tuple(s["name"] for s in self.sets.list())
+        self.set_list.value = self.set_name.value
+
+    def _on_compare(self, e) -> None:
+        try:
+            d = diff(self.hub.state()["params"], self.sets.get(self.set_list.value))
+        except (KeyError, DataError, ValidationError) as exc:
+            self.set_diff.content = f"cannot compare: {exc}"
+            return
+        rows = "\n".join(f"| {x['field']} | {x['current']} | {x['other']} |" for x in d)
+        self.set_diff.content = (
+            f"| field | current | {self.set_list.value} |\n|---|---|---|\n{rows}" if d else "no difference"
+        )
+
+    # --- sync: hub -> widgets (its own thread) ---------------------------------------------
+    def _sync(self) -> None:
+        period = 1.0 / SYNC_HZ
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                self._sync_once()
+            except Exception:  # a widget update must never kill the sync thread
+                log.exception("panel sync")
+            self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
+
+    def _sync_once(self) -> None:
+        st = self.hub.state()
+        if not st:
+            return
+        blocks, _ = self.hub.since(self._seq)
+        for seq, tr in blocks:
+            self._seq = seq
+            self._env.add(tr["t"], tr.signals)
+        st = {**st, "browsers": len(self.server.get_clients())}
+        with self.server.atomic():
+            self.display.content = self._display_html(st)
+            self._sync_status(st)
+            self._sync_params(st.get("params", {}))
+            if blocks:
+                self.plot_w.data = self._env.line(["omega", "omega_ref"])
+                self.plot_e.data = self._env.line(["error"])
+                self.plot_u.data = self._env.line(["u", "friction_hat"])
+            sig = st.get("signals", {})
+            if sig:
+                stuck = abs(sig.get("omega", 0.0)) < self.lt.rig.karnopp_band_rps
+                self.scene.update(sig.get("x", 0.0), sig.get("theta", 0.0), stuck)
+
+    def _sync_status(self, st: dict) -> None:
+        act = f" ({st['activity']})" if st.get("activity") else ""
+        self.status.content = f"mode: **{st['mode']}**{act} - controller {st['controller']} - speed x{st['speed']}"
+        ident = st.get("identification") or {}
+        self.ident_bar.value = 100.0 * float(ident.get("progress", 0.0))
+        tr = st.get("training") or {}
+        if tr.get("state") == "running":
+            self.train_bar.value = min(99.0, 5.0 * tr.get("epoch", 0))
+            self.train_text.content = f"epoch {tr.get('epoch')} - SSE {tr.get('sse') or 0:.3e} A^2"
+        elif tr.get("state") == "done":
+            self.train_bar.value = 100.0
+            self.train_text.content = (
+                f"done: {tr['epochs']} epochs to within 1 % of the final SSE "
+                f"{tr['final_sse']:.3e} A^2 ({tr['epoch']} run)"
+            )
+        trip = st.get("trip")
+        self.trip_text.content = (
+            f"**TRIP: {trip['reason']}** at t = {trip['at_s']:.3f} s - {trip['detail']}"
+            if trip
+            else (f"error: {st['error']}" if st.get("error") else "")
+        )
+        caps = st.get("captures") or []
+        if caps:
+            self.cap_status.content = "\n".join(
+                f"- #{c['id']} {c['label'] or ''}: **{c['state']}**"
+                + (f" - {c['reason']}" if c["reason"] else "")
+                + (f" - {c['recording']}" if c["recording"] else "")
+                for c in caps[-5:]
+            )
+            done = {n for c in caps for n in c["recordings"]}
+            if done - set(self.rec_list.options):
+                self._refresh_recordings()
+        ident_obj = self.hub.artifact("identification")
+        key = (id(ident_obj), str(st.get("params", {}).get("network")))
+        if key != self._curve_key:
+            self._curve_key = key
+            net = st.get("params", {}).get("network")
+            if net:
+                w = make_weights(net["W1"], net["W2"], net["mask"])
+                pts = (ident_obj.omega_rps, ident_obj.current_A) if ident_obj is not None else (None, None)
+                self.curve.data = friction_curve(w, *pts)
+
+    def _sync_params(self, p: dict) -> None:
+        if not p:
+            return
+        if self.controller.value != p["controller"]:
+            self.controller.value = p["controller"]
+        for ctrl, folder in self.gain_folders.items():
+            folder.visible = ctrl == p["controller"] or p["controller"] == "open_loop"
+        for (ctrl, g), (slider, number) in self.gain_widgets.items():
+            v = p["gains"][ctrl][g]
+            if number.value != v:
+                number.value = v
+            sv = min(max(v, slider.min), slider.max)
+            if slider.value != sv and slider.value != v:
+                slider.value = sv
+        net = p["network"]
+        for (i, j), (on, val) in self.w1.items():
+            if on.value != bool(net["mask"][i][j]):
+                on.value = bool(net["mask"][i][j])
+            if val.value != net["W1"][i][j]:
+                val.value = net["W1"][i][j]
+        for i, val in enumerate(self.w2):
+            if val.value != net["W2"][i]:
+                val.value = net["W2"][i]
+        if self.u_ref.value != p["u_ref_A"]:
+            self.u_ref.value = p["u_ref_A"]
+
+    @staticmethod
+    def _display_html(st: dict) -> str:
+        sig = st.get("signals", {})
+
+        def f(v, fmt="{:.3f}"):
+            return "-" if v is None else fmt.format(v)
+
+        rows = [
+            ("omega [rps]", f(sig.get("omega")), "omega_ref [rps]", f(sig.get("omega_ref"))),
+            ("error [rps]", f(sig.get("error")), "u [A]", f(sig.get("u"), "{:.4f}")),
+            ("x [m]", f(sig.get("x"), "{:.4f}"), "F_hat [A]", f(sig.get("friction_hat"), "{:.4f}")),
+            ("RMS last cycle [rps]", f(st.get("cycle_rms_rps")), "mean RMS [rps]", f(st.get("mean_cycle_rms_rps"))),
+            ("cycles", str(st.get("cycles", 0)), "t [s]", f(st.get("sim_time_s"), "{:.2f}")),
+            (
+                "real-time factor",
+                f(st.get("realtime_factor"), "{:.2f}"),
+                "lateness p99 [ms]",
+                f(st.get("lateness_p99_ms"), "{:.2f}"),
+            ),
+            ("browsers", str(st.get("browsers", 0)), "mode", st.get("mode", "-")),
+        ]
+        ids = {
+            "omega [rps]": "omega",
+            "u [A]": "u",
+            "RMS last cycle [rps]": "cycle-rms",
+            "mean RMS [rps]": "mean-rms",
+            "cycles": "cycles",
+            "mode": "mode",
+        }
+        cells = "".join(
+            f"<tr><td>{a}</td><td data-display='{ids.get(a, a)}' style='text-align:right;font-family:monospace'>{b}"
+            f"</td><td>{c}</td><td data-display='{ids.get(c, c)}' style='text-align:right;font-family:monospace'>{d}"
+            "</td></tr>"
+            for a, b, c, d in rows
+        )
+        return f"<table style='width:100%;font-size:12px;border-collapse:collapse'>{cells}</table>"
+
+
+def _plot(gui, title: str, labels: list[str], colors: list[str], aspect: float):
+    z = np.zeros(2)
+    series = (
+        up.Series(label="t [s]"),
+        *(up.Series(label=lb, stroke=c, width=1.5) for lb, c in zip(labels, colors, strict=True)),
+    )
+    return gui.add_uplot((z, *[z for _ in labels]), series, title=title, aspect=aspect, scales=LIN)
