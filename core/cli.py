@@ -183,7 +183,13 @@ def cmd_bench_server(args) -> None:
     from server.bench import bench_server, format_bench_server
 
     d = bench_server(seconds=args.seconds)
-    _emit(args, d, format_bench_server(d))
+    text = format_bench_server(d)
+    if args.browsers:
+        from server.bench_panel import bench_panel, format_bench_panel
+
+        d["panel"] = bench_panel(n_browsers=args.browsers, animate_3d=args.animate_3d)
+        text += "\n" + format_bench_panel(d["panel"])
+    _emit(args, d, text)
 
 
 def cmd_serve(args) -> None:
@@ -244,6 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=20.0, help="length of the live full-rate capture [s]")
     s = add("bench-server", cmd_bench_server, "lateness, round trip and frame rate with 1 and 10 websocket clients")
     s.add_argument("--seconds", type=float, default=10.0, help="length of each phase [s] (10 = the lateness window)")
+    s.add_argument("--browsers", type=int, default=3, help="browsers for the panel phase (0 = skip; needs chromium)")
+    s.add_argument("--animate-3d", action="store_true", help="keep the 3-D view animated in the panel phase")
     return p
 
 

@@ -29,7 +29,6 @@ from core.errors import DataError, StribeckError
 from core.network.model import make_weights
 from core.recording.csv_io import write_csv
 from core.recording.mcap_io import csv_meta, read_recording
-from core.trace import Trace
 from server import commands as cm
 from server.capture import RECORDING_NAME
 from server.hub import Hub
@@ -39,11 +38,14 @@ from web.plots import RollingEnvelope, friction_curve
 from web.scene import RigScene
 
 log = logging.getLogger("stribeck.panel")
+_UNSET = object()
 
 WINDOW_S = 5.0
 """live plots show the last few seconds"""
 PLOT_BUCKETS = 400
 SYNC_HZ = 20.0
+SCENE_EVERY = 2
+"""the 3-D view moves at SYNC_HZ / SCENE_EVERY: every change re-renders it in every browser"""
 LIN = {"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)}
 """uPlot treats x as a date unless told"""
 SIGNALS = ["u", "omega", "omega_ref", "theta", "x", "i", "friction_hat", "error"]
@@ -74,7 +76,8 @@ class Panel:
         self._env = RollingEnvelope(["omega", "omega_ref", "error", "u", "friction_hat"], WINDOW_S, PLOT_BUCKETS)
         self._seq = hub.seq
         self._last_ident = None
-        self._viewer_traces: list[Trace] = []
+        self._synced: dict = {}
+        self._tick = 0
         self.scene = RigScene(self.server)
         self._build()
         self._thread = threading.Thread(target=self._sync, name="stribeck-panel-sync", daemon=True)
@@ -176,6 +179,11 @@ class Panel:
         apply_trained = gui.add_button("Apply trained weights")
         apply_trained.on_click(lambda e: self._send(e.client, cm.ApplyTrainingOp(op="apply_training")))
         self.trip_text = gui.add_markdown("")
+        self.animate = gui.add_checkbox(
+            "Animate 3-D view",
+            True,
+            hint="every move re-renders the scene in every browser; pause it on a machine without a GPU",
+        )
         if self.token:
             with gui.add_folder("Access"):
                 tok = gui.add_text("Token", "")
@@ -556,7 +564,8 @@ class Panel:
                 self.plot_e.data = self._env.line(["error"])
                 self.plot_u.data = self._env.line(["u", "friction_hat"])
             sig = st.get("signals", {})
-            if sig:
+            self._tick += 1
+            if sig and self.animate.value and self._tick % SCENE_EVERY == 0:
                 stuck = abs(sig.get("omega", 0.0)) < self.lt.rig.karnopp_band_rps
                 self.scene.update(sig.get("x", 0.0), sig.get("theta", 0.0), stuck)
 
@@ -602,31 +611,31 @@ class Panel:
                 pts = (ident_obj.omega_rps, ident_obj.current_A) if ident_obj is not None else (None, None)
                 self.curve.data = friction_curve(w, *pts)
 
+    def _put(self, key, handle, value) -> None:
+        """Write ``value`` to ``handle`` only when the server's value changed since the last
+        write: a value the user is typing, whose command has not reached the loop yet, is
+        not overwritten with the old one."""
+        if self._synced.get(key, _UNSET) != value:
+            self._synced[key] = value
+            handle.value = value
+
     def _sync_params(self, p: dict) -> None:
         if not p:
             return
-        if self.controller.value != p["controller"]:
-            self.controller.value = p["controller"]
+        self._put("controller", self.controller, p["controller"])
         for ctrl, folder in self.gain_folders.items():
             folder.visible = ctrl == p["controller"] or p["controller"] == "open_loop"
         for (ctrl, g), (slider, number) in self.gain_widgets.items():
             v = p["gains"][ctrl][g]
-            if number.value != v:
-                number.value = v
-            sv = min(max(v, slider.min), slider.max)
-            if slider.value != sv and slider.value != v:
-                slider.value = sv
+            self._put(("n", ctrl, g), number, v)
+            self._put(("s", ctrl, g), slider, min(max(v, slider.min), slider.max))
         net = p["network"]
         for (i, j), (on, val) in self.w1.items():
-            if on.value != bool(net["mask"][i][j]):
-                on.value = bool(net["mask"][i][j])
-            if val.value != net["W1"][i][j]:
-                val.value = net["W1"][i][j]
+            self._put(("m", i, j), on, bool(net["mask"][i][j]))
+            self._put(("w1", i, j), val, net["W1"][i][j])
         for i, val in enumerate(self.w2):
-            if val.value != net["W2"][i]:
-                val.value = net["W2"][i]
-        if self.u_ref.value != p["u_ref_A"]:
-            self.u_ref.value = p["u_ref_A"]
+            self._put(("w2", i), val, net["W2"][i])
+        self._put("u_ref", self.u_ref, p["u_ref_A"])
 
     @staticmethod
     def _display_html(st: dict) -> str:

@@ -1,0 +1,149 @@
+"""The panel's figures for ``stribeck bench-server``: three browsers (headless Debian
+chromium, driven by Playwright) on the Plots tab while the NFL tracks at x1: loop lateness
+p99, the page's update rate, and the time for a change in one page to show in another."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+TARGETS = {"lateness_p99_ms": 2.0, "page_update_hz": 20.0, "page_to_page_ms": 100.0}
+
+_COUNT_UPDATES = """() => { window.__n = 0; window.__last = null;
+  new MutationObserver(() => {
+    const el = document.querySelector("[data-display='t [s]']");
+    const v = el ? el.textContent : null;
+    if (v !== window.__last) { window.__last = v; window.__n += 1; }
+  }).observe(document.body, {childList: true, characterData: true, subtree: true}); }"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bench_panel(n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10, animate_3d: bool = False) -> dict:
+    from playwright.sync_api import sync_playwright
+
+    port, panel_port = _free_port(), _free_port()
+    tmp = Path(tempfile.mkdtemp())
+    cmd = [
+        sys.executable,
+        "-m",
+        "core.cli",
+        "serve",
+        "--port",
+        str(port),
+        "--panel-port",
+        str(panel_port),
+        "--paramsets",
+        str(tmp / "p"),
+        "--recordings",
+        str(tmp / "r"),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        url = ""
+        while not url:  # viser prints its own banner too
+            line = proc.stdout.readline()
+            if not line:
+                raise RuntimeError("the server exited before announcing the panel")
+            if line.startswith("stribeck: panel on "):
+                url = line.strip().rsplit(" ", 1)[-1]
+        httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
+        with sync_playwright() as p:
+            # one browser process each, as three people would have: a background tab of one
+            # browser gets no animation frames and would hold its messages back
+            ctxs = [
+                p.chromium.launch_persistent_context(
+                    tempfile.mkdtemp(), executable_path=CHROMIUM, args=ARGS, viewport={"width": 1400, "height": 900}
+                )
+                for _ in range(n_browsers)
+            ]
+            pages = [ctx.new_page() for ctx in ctxs]
+            for page in pages:
+                page.goto(url)
+                page.get_by_text("simulated robot drive with friction").wait_for(timeout=120_000)
+            if not animate_3d:
+                pages[0].get_by_label("Animate 3-D view").uncheck(timeout=60_000)
+            for page in pages:
+                page.get_by_role("tab", name="Plots").first.click(timeout=60_000)
+            for page in pages:
+                page.evaluate(_COUNT_UPDATES)
+            t0 = time.perf_counter()
+            time.sleep(seconds)
+            rates = [page.evaluate("() => window.__n") / (time.perf_counter() - t0) for page in pages]
+            st = httpx.get(f"{base}/api/state").json()  # lateness over the last 10 s: the plots were live
+            lateness = {k: st[k] for k in ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms")}
+            a, b = pages[0], pages[-1]
+            for page in (a, b):
+                page.get_by_role("tab", name="Gains").first.click()
+            delays = []
+            for i in range(n_changes):
+                kv = 400.0 + i
+                field = a.get_by_label("kv value")
+                field.fill(f"{kv:g}")
+                t1 = time.perf_counter()
+                field.press("Enter")
+                target = b.get_by_label("kv value")
+                deadline = t1 + 30
+                while target.input_value() != f"{kv:g}":  # each look costs ~2 ms of round trip
+                    if time.perf_counter() > deadline:
+                        raise RuntimeError(f"kv={kv:g} never showed in the other page")
+                delays.append(time.perf_counter() - t1)
+                time.sleep(0.3)  # let both pages settle: one edit at a time, as a person makes them
+            for ctx in ctxs:
+                ctx.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(30)
+        proc.stdout.close()
+    d = np.array(delays) * 1e3
+    out = {
+        "browsers": n_browsers,
+        "animate_3d": animate_3d,
+        **lateness,
+        "page_update_hz": float(np.mean(rates)),
+        "page_update_hz_min": float(np.min(rates)),
+        "page_to_page_p50_ms": float(np.percentile(d, 50)),
+        "page_to_page_max_ms": float(d.max()),
+        "targets": TARGETS,
+    }
+    out["meets_targets"] = bool(
+        out["lateness_p99_ms"] < TARGETS["lateness_p99_ms"]
+        and out["page_update_hz_min"] >= TARGETS["page_update_hz"]
+        and out["page_to_page_p50_ms"] < TARGETS["page_to_page_ms"]
+    )
+    return out
+
+
+def format_bench_panel(d: dict) -> str:
+    view = "3-D view animated" if d["animate_3d"] else "3-D view paused"
+    lat = f"p50 {d['lateness_p50_ms']:.2f} / p99 {d['lateness_p99_ms']:.2f} / max {d['lateness_max_ms']:.1f} ms"
+    upd = f"{d['page_update_hz']:.1f} Hz (slowest {d['page_update_hz_min']:.1f})"
+    p2p = f"{d['page_to_page_p50_ms']:.0f} ms (p50, max {d['page_to_page_max_ms']:.0f})"
+    return (
+        f"panel, {d['browsers']} browsers on the Plots tab at x1 ({view}): loop lateness {lat}; page updates {upd}; "
+        f"a change in one page shows in another after {p2p}; targets met: {d['meets_targets']}"
+    )
