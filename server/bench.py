@@ -6,17 +6,14 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
-import subprocess
-import sys
-import tempfile
 import threading
 import time
-from pathlib import Path
 
 import httpx
 import numpy as np
 from websockets.sync.client import connect
+
+from server.subprocess_server import serve_process
 
 TARGETS = {"lateness_p99_ms": 2.0, "round_trip_p99_ms": 20.0, "shutdown_s": 2.0}
 
@@ -85,26 +82,13 @@ def _phase(base: str, n_clients: int, seconds: float, n_commands: int) -> dict:
 def bench_server(seconds: float = 10.0, n_commands: int = 100) -> dict:
     """Runs ``stribeck serve`` as its own process (browsers are other processes too) and
     drives it from this one."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    tmp = Path(tempfile.mkdtemp())
-    cmd = [sys.executable, "-m", "core.cli", "serve", "--no-panel", "--port", str(port), "--paramsets", str(tmp)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    try:
-        proc.stdout.readline()  # announces once it listens
-        base = f"http://127.0.0.1:{port}"
+    with serve_process() as srv:
         time.sleep(1.0)
-        phases = {f"clients_{n}": _phase(base, n, seconds, n_commands if n else 0) for n in (0, 1, 10)}
+        phases = {f"clients_{n}": _phase(srv.base, n, seconds, n_commands if n else 0) for n in (0, 1, 10)}
         t0 = time.perf_counter()
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(30)
+        srv.proc.send_signal(signal.SIGTERM)
+        srv.proc.wait(30)
         shutdown = time.perf_counter() - t0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
-        proc.stdout.close()
     base0 = phases["clients_0"]["lateness_p99_ms"]
     return {
         **phases,

@@ -4,10 +4,6 @@ loop's lateness during a live full-rate capture (against the same server without
 from __future__ import annotations
 
 import math
-import signal
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -18,6 +14,7 @@ import orjson
 
 from core.experiments.track import track
 from core.recording.mcap_io import TraceWriter, info
+from server.subprocess_server import serve_process
 
 FULL_RATE_HZ = 1e4
 SIGNALS = ["u", "omega", "omega_ref", "theta", "x", "i", "friction_hat"]
@@ -56,47 +53,24 @@ def writer_throughput(seconds_of_data: float = 20.0) -> dict:
 
 
 def live_capture(duration_s: float) -> dict:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    tmp = Path(tempfile.mkdtemp())
-    cmd = [
-        sys.executable,
-        "-m",
-        "core.cli",
-        "serve",
-        "--no-panel",
-        "--port",
-        str(port),
-        "--recordings",
-        str(tmp / "r"),
-        "--paramsets",
-        str(tmp / "p"),
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        proc.stdout.readline()
-        with httpx.Client(base_url=base) as http:
-            http.post("/api/mode", json={"mode": "track", "controller": "nfl"})
-            time.sleep(10.5)  # the lateness window is the last 2000 blocks = 10 s
-            before = http.get("/api/state").json()["lateness_p99_ms"]
-            cid = http.post("/api/captures", json={"signals": SIGNALS, "length_s": duration_s}).json()["id"]
-            p99s, c = [], None
-            deadline = time.monotonic() + duration_s + 60
-            while time.monotonic() < deadline:
-                time.sleep(min(10.0, duration_s / 2))
-                st = http.get("/api/state").json()
-                p99s.append(st["lateness_p99_ms"])
-                c = next(x for x in st["captures"] if x["id"] == cid)
-                if c["state"] in ("done", "failed"):
-                    break
-            rtf = st["realtime_factor"]
-        rec = info(tmp / "r" / c["recording"]) if c and c["recording"] else {"samples": 0}
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(30)
-        proc.stdout.close()
+    c, rec = None, {"samples": 0}
+    with serve_process() as srv, httpx.Client(base_url=srv.base) as http:
+        http.post("/api/mode", json={"mode": "track", "controller": "nfl"})
+        time.sleep(10.5)  # the lateness window is the last 2000 blocks = 10 s
+        before = http.get("/api/state").json()["lateness_p99_ms"]
+        cid = http.post("/api/captures", json={"signals": SIGNALS, "length_s": duration_s}).json()["id"]
+        p99s = []
+        deadline = time.monotonic() + duration_s + 60
+        while time.monotonic() < deadline:
+            time.sleep(min(10.0, duration_s / 2))
+            st = http.get("/api/state").json()
+            p99s.append(st["lateness_p99_ms"])
+            c = next(x for x in st["captures"] if x["id"] == cid)
+            if c["state"] in ("done", "failed"):
+                break
+        rtf = st["realtime_factor"]
+        if c and c["recording"]:
+            rec = info(srv.folder / "recordings" / c["recording"])
     expected = round(duration_s * FULL_RATE_HZ)
     return {
         "duration_s": duration_s,

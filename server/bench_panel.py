@@ -4,28 +4,14 @@ p99, the page's update rate, and the time for a change in one page to show in an
 
 from __future__ import annotations
 
-import signal
-import socket
-import subprocess
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 import httpx
 import numpy as np
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
+
 TARGETS = {"lateness_p99_ms": 2.0, "page_update_hz": 20.0, "page_to_page_ms": 100.0}
 
 _COUNT_UPDATES = """() => { window.__n = 0; window.__last = null;
@@ -36,48 +22,21 @@ _COUNT_UPDATES = """() => { window.__n = 0; window.__last = null;
   }).observe(document.body, {childList: true, characterData: true, subtree: true}); }"""
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def bench_panel(n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10, animate_3d: bool = False) -> dict:
     from playwright.sync_api import sync_playwright
 
-    port, panel_port = _free_port(), _free_port()
-    tmp = Path(tempfile.mkdtemp())
-    cmd = [
-        sys.executable,
-        "-m",
-        "core.cli",
-        "serve",
-        "--port",
-        str(port),
-        "--panel-port",
-        str(panel_port),
-        "--paramsets",
-        str(tmp / "p"),
-        "--recordings",
-        str(tmp / "r"),
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        url = ""
-        while not url:  # viser prints its own banner too
-            line = proc.stdout.readline()
-            if not line:
-                raise RuntimeError("the server exited before announcing the panel")
-            if line.startswith("stribeck: panel on "):
-                url = line.strip().rsplit(" ", 1)[-1]
+    with serve_process(panel=True) as srv:
+        base, url = srv.base, srv.panel
         httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
         with sync_playwright() as p:
             # one browser process each, as three people would have: a background tab of one
             # browser gets no animation frames and would hold its messages back
             ctxs = [
                 p.chromium.launch_persistent_context(
-                    tempfile.mkdtemp(), executable_path=CHROMIUM, args=ARGS, viewport={"width": 1400, "height": 900}
+                    tempfile.mkdtemp(),
+                    executable_path=CHROMIUM,
+                    args=CHROMIUM_ARGS,
+                    viewport={"width": 1400, "height": 900},
                 )
                 for _ in range(n_browsers)
             ]
@@ -115,10 +74,6 @@ def bench_panel(n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10,
                 time.sleep(0.3)  # let both pages settle: one edit at a time, as a person makes them
             for ctx in ctxs:
                 ctx.close()
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(30)
-        proc.stdout.close()
     d = np.array(delays) * 1e3
     out = {
         "browsers": n_browsers,

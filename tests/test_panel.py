@@ -1,6 +1,5 @@
 """The panel in a real browser: Playwright drives Debian's chromium against a served page."""
 
-import socket
 import tempfile
 import time
 from pathlib import Path
@@ -10,26 +9,11 @@ import numpy as np
 import pytest
 from serverutil import app_of, running_server, wait_state
 
+from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, free_port
+
 playwright = pytest.importorskip("playwright.sync_api")
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 T = 30_000  # ms: generous, the page draws through a software renderer
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +24,7 @@ def browser():
         ctx = p.chromium.launch_persistent_context(
             tempfile.mkdtemp(),
             executable_path=CHROMIUM,
-            args=ARGS,
+            args=CHROMIUM_ARGS,
             viewport={"width": 1400, "height": 900},
             accept_downloads=True,
         )
