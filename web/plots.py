@@ -1,5 +1,5 @@
-"""Plot data for uPlot: a min/max envelope drawn as one line through both extremes of each
-bucket (so no peak between two pixels is lost), and the friction curve of Fig. 5."""
+"""Plot data for uPlot: a rolling min/max envelope drawn as one line through both extremes
+of each bucket (so no peak between two pixels is lost), and the friction curve of Fig. 5."""
 
 from __future__ import annotations
 
@@ -8,27 +8,6 @@ import itertools
 import numpy as np
 
 from core.network.model import forward
-
-
-def envelope_line(t: np.ndarray, ys: list[np.ndarray], buckets: int) -> tuple[np.ndarray, ...]:
-    """Per bucket: (t0, min) then (t0 + half a bucket, max); x stays ascending for uPlot."""
-    n = t.size
-    if n == 0:
-        return (np.zeros(0), *[np.zeros(0) for _ in ys])
-    if n <= 2 * buckets:
-        return (t, *ys)
-    edges = np.linspace(0, n, buckets + 1).astype(np.int64)
-    t0 = t[edges[:-1]]
-    half = (t[np.minimum(edges[1:], n - 1)] - t0) / 2
-    x = np.empty(2 * buckets)
-    x[0::2], x[1::2] = t0, t0 + half
-    out = [x]
-    for y in ys:
-        lo, hi = np.minimum.reduceat(y, edges[:-1]), np.maximum.reduceat(y, edges[:-1])
-        v = np.empty(2 * buckets)
-        v[0::2], v[1::2] = lo, hi
-        out.append(v)
-    return tuple(out)
 
 
 class RollingEnvelope:
