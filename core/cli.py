@@ -187,7 +187,7 @@ def cmd_bench_server(args) -> None:
     if args.browsers:
         from server.bench_panel import bench_panel, format_bench_panel
 
-        d["panel"] = bench_panel(n_browsers=args.browsers, animate_3d=args.animate_3d)
+        d["panel"] = bench_panel(n_browsers=args.browsers, animate_3d=args.animate_3d, nice=not args.browsers_not_niced)
         text += "\n" + format_bench_panel(d["panel"])
     _emit(args, d, text)
 
@@ -252,6 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seconds", type=float, default=10.0, help="length of each phase [s] (10 = the lateness window)")
     s.add_argument("--browsers", type=int, default=3, help="browsers for the panel phase (0 = skip; needs chromium)")
     s.add_argument("--animate-3d", action="store_true", help="keep the 3-D view animated in the panel phase")
+    s.add_argument(
+        "--browsers-not-niced",
+        action="store_true",
+        help="run the browsers at normal priority (by default nice 19: they stand in for other machines)",
+    )
     return p
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -22,9 +23,21 @@ _COUNT_UPDATES = """() => { window.__n = 0; window.__last = null;
   }).observe(document.body, {childList: true, characterData: true, subtree: true}); }"""
 
 
-def bench_panel(n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10, animate_3d: bool = False) -> dict:
+def _niced_chromium(folder: Path) -> str:
+    """A launcher that runs chromium at the lowest CPU priority: on this one machine the
+    browsers stand in for the users' own computers and should not take the server's cores."""
+    path = folder / "chromium-nice"
+    path.write_text(f'#!/bin/sh\nexec nice -n 19 {CHROMIUM} "$@"\n')
+    path.chmod(0o755)
+    return str(path)
+
+
+def bench_panel(
+    n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10, animate_3d: bool = False, nice: bool = True
+) -> dict:
     from playwright.sync_api import sync_playwright
 
+    executable = _niced_chromium(Path(tempfile.mkdtemp())) if nice else CHROMIUM
     with serve_process(panel=True) as srv:
         base, url = srv.base, srv.panel
         httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
@@ -34,7 +47,7 @@ def bench_panel(n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10,
             ctxs = [
                 p.chromium.launch_persistent_context(
                     tempfile.mkdtemp(),
-                    executable_path=CHROMIUM,
+                    executable_path=executable,
                     args=CHROMIUM_ARGS,
                     viewport={"width": 1400, "height": 900},
                 )
@@ -78,6 +91,7 @@ def bench_panel(n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10,
     out = {
         "browsers": n_browsers,
         "animate_3d": animate_3d,
+        "browsers_niced": nice,
         **lateness,
         "page_update_hz": float(np.mean(rates)),
         "page_update_hz_min": float(np.min(rates)),
@@ -95,6 +109,7 @@ def bench_panel(n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10,
 
 def format_bench_panel(d: dict) -> str:
     view = "3-D view animated" if d["animate_3d"] else "3-D view paused"
+    view += ", browsers at nice 19" if d["browsers_niced"] else ", browsers at normal priority"
     lat = f"p50 {d['lateness_p50_ms']:.2f} / p99 {d['lateness_p99_ms']:.2f} / max {d['lateness_max_ms']:.1f} ms"
     upd = f"{d['page_update_hz']:.1f} Hz (slowest {d['page_update_hz_min']:.1f})"
     p2p = f"{d['page_to_page_p50_ms']:.0f} ms (p50, max {d['page_to_page_max_ms']:.0f})"
