@@ -17,6 +17,7 @@ from serverutil import app_of, running_server, wait_state
 from core.recording.csv_io import read_csv
 from core.recording.mcap_io import info, read_recording, recover
 from core.trace import Trace
+from server.subprocess_server import serve_process
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = Path(__file__).parent / "data" / "golden.mcap"
@@ -229,59 +230,23 @@ def test_a_writer_that_cannot_keep_up_fails_loudly(tmp_path):
 
 
 def test_sigkill_during_capture_then_restart_recovers(tmp_path):
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    rec_dir = tmp_path / "rec"
-    cmd = [
-        sys.executable,
-        "-m",
-        "core.cli",
-        "serve",
-        "--no-panel",
-        "--port",
-        str(port),
-        "--recordings",
-        str(rec_dir),
-        "--paramsets",
-        str(tmp_path / "ps"),
-    ]
-    base = f"http://127.0.0.1:{port}"
-
-    def start():
-        p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        assert "API on" in p.stdout.readline()
-        wait_state(base, lambda s: True, timeout_s=60)
-        return p
-
-    p = start()
-    try:
-        cid = arm(base, length_s=60.0, label="crash")
-        st = wait_state(base, lambda s: s["captures"][0]["state"] in ("triggered", "writing"))
+    rec_dir = tmp_path / "recordings"
+    with serve_process(folder=tmp_path) as srv:
+        cid = arm(srv.base, length_s=60.0, label="crash")
+        st = wait_state(srv.base, lambda s: s["captures"][0]["state"] in ("triggered", "writing"))
         trigger = st["captures"][0]["trigger_s"]
         time.sleep(3.0)
-        t_kill = httpx.get(f"{base}/api/state").json()["sim_time_s"]
-        os.kill(p.pid, signal.SIGKILL)
-        p.wait(10)
-    finally:
-        if p.poll() is None:
-            p.kill()
-        p.stdout.close()
+        t_kill = httpx.get(f"{srv.base}/api/state").json()["sim_time_s"]
+        os.kill(srv.proc.pid, signal.SIGKILL)
+        srv.proc.wait(10)
     assert list(rec_dir.glob("*.mcap.part")), "the capture was cut short"
-    p = start()  # the next start recovers it
-    try:
-        (entry,) = httpx.get(f"{base}/api/recordings").json()
+    with serve_process(folder=tmp_path) as srv:  # the next start recovers it
+        (entry,) = httpx.get(f"{srv.base}/api/recordings").json()
         assert entry["recovered"] is True
         samples = entry["samples"]
         assert samples >= (t_kill - trigger - 1.2) / 1e-4, (samples, t_kill, trigger)
         assert samples <= (t_kill - trigger + 0.5) / 1e-4
         assert cid == 1
-    finally:
-        p.send_signal(signal.SIGTERM)
-        p.wait(30)
-        p.stdout.close()
     assert not list(rec_dir.glob("*.part"))
     path = next(rec_dir.glob("*.mcap"))
     check_structure(path)
