@@ -103,3 +103,49 @@ def format_bench(d: dict) -> str:
             f"{b['control_steps']} steps, max |d omega| {b['control_max_abs_diff_rps']:.1e} rps)",
         ]
     )
+
+
+def bench_standin(standin, repeats: int = 5, cycles: int = TRACK_CYCLES) -> dict:
+    """ns per step of the 20-cycle NFL tracking run on ``standin``, against the nominal loop
+    timed in the same run (best of ``repeats``; both compiled and warmed up first)."""
+    n = math.ceil(cycles * PAPER_REFERENCE.period_s / NOMINAL_RIG.dt_s)
+
+    def loop(sd):
+        return ClosedLoop(LoopConfig(controller="nfl", gains=GAIN_SETS["sim"]["nfl"], standin=sd))
+
+    times: dict[str, list[float]] = {"standin": [], "nominal": []}
+    for sd in (standin, None):
+        loop(sd).run(10)
+    for _ in range(repeats):
+        for sd, key in ((standin, "standin"), (None, "nominal")):
+            lp = loop(sd)
+            t0 = time.perf_counter()
+            lp.run(n)
+            times[key].append(time.perf_counter() - t0)
+    ns = 1e9 * min(times["standin"]) / n
+    ns_nom = 1e9 * min(times["nominal"]) / n
+    return {
+        "rig": "standin",
+        "scenario": standin.name,
+        "effects": [e.name for e in standin.effects],
+        "sub_steps": int(standin.kernel()[3][-2]),
+        "steps": n,
+        "ns_per_step": ns,
+        "realtime_factor": NOMINAL_RIG.dt_s / (ns * 1e-9),
+        "target_realtime_factor": 200.0,
+        "nominal_ns_per_step": ns_nom,
+        "cost_vs_nominal": ns / ns_nom,
+    }
+
+
+def format_bench_standin(d: dict) -> str:
+    return "\n".join(
+        [
+            f"stand-in {d['scenario']} ({len(d['effects'])} effects: {', '.join(d['effects']) or 'none'}; "
+            f"{d['sub_steps']} mechanical sub-step(s)), NFL tracking, {d['steps']} steps at 10 kHz:",
+            f"  stand-in   {d['ns_per_step']:8.1f} ns/step  real-time factor {d['realtime_factor']:.0f}x "
+            f"(target >= {d['target_realtime_factor']:.0f}x)",
+            f"  nominal    {d['nominal_ns_per_step']:8.1f} ns/step  (same run; stand-in costs "
+            f"{d['cost_vs_nominal']:.2f}x the nominal loop)",
+        ]
+    )

@@ -99,8 +99,10 @@ def cmd_track(args) -> None:
         gains = replace(gains, **overrides)
     except TypeError:
         raise StribeckError(f"gains {sorted(overrides)} do not all belong to controller {args.controller}") from None
-    r = track(args.controller, gains, _weights(args.weights), cycles=args.cycles)
+    sd = _standin(args)
+    r = track(args.controller, gains, _weights(args.weights), cycles=args.cycles, standin=sd)
     doc = {
+        "rig": args.rig if sd is None else sd.name,
         "controller": args.controller,
         "gains": args.gains,
         "weights": args.weights,
@@ -111,7 +113,8 @@ def cmd_track(args) -> None:
     _emit(
         args,
         doc,
-        f"{args.controller} ({args.gains} gains): mean RMS {r.mean_rms_rps:.3f} rps over {args.cycles} cycles",
+        f"{args.controller} ({args.gains} gains, rig {doc['rig']}): mean RMS {r.mean_rms_rps:.3f} rps "
+        f"over {args.cycles} cycles",
     )
 
 
@@ -142,11 +145,49 @@ def cmd_table1(args) -> None:
     _emit(args, doc, format_table1(doc) + ("\nplots: " + ", ".join(doc["plots"]) if args.plot else ""))
 
 
-def cmd_bench(args) -> None:
-    from core.bench import bench, format_bench
+def _standin(args):
+    """The rig chosen by --rig/--scenario/--effect/--seed (None for the nominal rig)."""
+    from core.standin import parse_effect
+    from core.standin.scenarios import build_standin
 
+    if args.rig == "nominal":
+        if args.scenario or args.effect:
+            raise StribeckError("--scenario and --effect need --rig standin")
+        return None
+    effects = tuple(parse_effect(e) for e in args.effect or ())
+    return build_standin(args.scenario, effects, seed=args.seed, spread=not getattr(args, "no_spread", False))
+
+
+def cmd_bench(args) -> None:
+    from core.bench import bench, bench_standin, format_bench, format_bench_standin
+
+    if args.rig == "standin":
+        if not args.scenario and not args.effect:
+            args.scenario = "lab-rig"
+        d = bench_standin(_standin(args), repeats=2 if args.quick else 5)
+        _emit(args, d, format_bench_standin(d))
+        return
     d = bench(quick=args.quick)
     _emit(args, d, format_bench(d))
+
+
+def cmd_record(args) -> None:
+    from core.recording.record import record, write_recording
+
+    if not args.out:
+        raise StribeckError("--out FILE.csv|FILE.mcap is required")
+    if not args.out.lower().endswith((".csv", ".mcap")):
+        raise StribeckError(f"--out must end in .csv or .mcap, got {args.out!r}")
+    sd = _standin(args)
+    tr = record(args.protocol, sd, seed=args.seed, rate_hz=args.rate, label=args.label, progress=not args.json)
+    path = write_recording(tr, args.out)
+    doc = {"out": str(path), "samples": len(tr), "duration_s": float(tr["t"][-1] - tr["t"][0]), **tr.meta}
+    _emit(
+        args,
+        doc,
+        f"wrote {path}: {len(tr)} samples at {args.rate:g} Hz, protocol {args.protocol}, "
+        f"rig {args.rig}{' (' + sd.name + ')' if sd else ''}",
+    )
 
 
 def cmd_trace(args) -> None:
@@ -198,6 +239,14 @@ def cmd_serve(args) -> None:
     serve(args)
 
 
+def _rig_options(s) -> None:
+    s.add_argument("--rig", choices=("nominal", "standin"), default="nominal", help="the nominal rig or the stand-in")
+    s.add_argument("--scenario", help="a scenario of core/standin/scenarios (e.g. lab-rig) or a TOML file")
+    s.add_argument("--effect", action="append", metavar="NAME[:key=value,...]", help="add an effect (repeatable)")
+    s.add_argument("--seed", type=int, help="seed of the unit spread and the logger noise")
+    s.add_argument("--no-spread", action="store_true", help="the datasheet's unit, no spread drawn from the seed")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stribeck", description="Simulated robot drive with friction and neural friction compensation.")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -227,11 +276,19 @@ def build_parser() -> argparse.ArgumentParser:
         ("n", "rad/s"),
     ):
         s.add_argument(f"--{g}", type=float, help=f"override gain {g} [{unit}]")
+    _rig_options(s)
     s = add("table1", cmd_table1, "identify -> train -> track: the paper's Table 1 beside ours")
     s.add_argument("--plot", metavar="DIR", help="write Fig. 5 and Fig. 10 as PNG into DIR")
     s.add_argument("--no-baselines", action="store_true", help="skip the LBFGS and Adam comparison")
     s = add("bench", cmd_bench, "time the closed loop headless against plain Python and python-control")
     s.add_argument("--quick", action="store_true", help="fewer repeats and shorter baselines")
+    _rig_options(s)
+    s = add("record", cmd_record, "run a protocol headless and write what the rig's logger records")
+    _rig_options(s)
+    s.add_argument("--protocol", choices=("gap-probe", "tracking", "identify"), required=True)
+    s.add_argument("--rate", type=float, default=1000.0, help="sample rate [Hz], interval means, up to 10000")
+    s.add_argument("--label", action="store_true", help="write the effects and their parameters into the metadata")
+    s.add_argument("--out", metavar="FILE", help="FILE.csv (interchange CSV) or FILE.mcap")
     s = add("serve", cmd_serve, "run the rig in real time behind the REST/websocket API (and the panel)")
     s.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     s.add_argument("--port", type=int, default=8000, help="API port")

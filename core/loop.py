@@ -28,14 +28,7 @@ from core.errors import ParameterError
 from core.friction import FrictionModel
 from core.network.model import PAPER_WEIGHTS, f_hat
 from core.params import GAIN_SETS, IDENTIFY_PI_GAINS, NOMINAL_FRICTION, NOMINAL_RIG, NetworkWeights, RigParams
-from core.reference import (
-    PAPER_REFERENCE,
-    R_SINE,
-    SINE_RESYNC_STEPS,
-    reference_at,
-    sine_from_phasor,
-    sine_phasor_exact,
-)
+from core.reference import PAPER_REFERENCE, SINE_RESYNC_STEPS, kernel_table, reference_step
 from core.rig import P_DT, plant_vector, rig_step
 from core.trace import Trace
 
@@ -50,8 +43,24 @@ OUT_THETA, OUT_OMEGA, OUT_U, OUT_FHAT, OUT_FRICTION, OUT_OMEGA_REF, OUT_THETA_RE
 OPEN_LOOP, PI, PID, NFL = KIND["open_loop"], KIND["pi"], KIND["pid"], KIND["nfl"]
 
 
+@njit(cache=True)
+def controller_step(ckind, cp, e, e_theta, dw_ref, fh, integ, filt, u_ref, dt):
+    """The chosen controller's command: velocity error ``e`` [rps], position error
+    ``e_theta`` [rev], reference acceleration [rps/s], friction estimate ``fh`` [A],
+    integral and filter states [A], open-loop reference ``u_ref`` [A] ->
+    (u [A], integral [A], filter state [A])."""
+    if ckind == 3:
+        return nfl_step(e, e_theta, dw_ref, fh, cp[0], cp[4], cp[5], cp[6]), integ, filt
+    if ckind == 2:
+        return pid_step(e, integ, filt, cp[0], cp[1], cp[2], cp[3], cp[6], dt)
+    if ckind == 1:
+        u, integ = pi_step(e, integ, cp[0], cp[1], cp[6], dt)
+        return u, integ, filt
+    return open_loop_step(u_ref, cp[6]), integ, filt
+
+
 @njit(cache=True, nogil=True)
-def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rs, rk0, rth0, u_ref, out):
+def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0, rth0, u_ref, out):
     """Step ``out.shape[1]`` samples from step number ``k0`` (time k0*dt [s]).
 
     The reference runs on its own clock: at step k it reads time (k - rk0)*dt [s] and its
@@ -61,10 +70,8 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rs, rk0, rth0,
     from them; ``x``, ``cs`` and the sine phasor ``rs`` are advanced in place to the state
     after the block.
 
-    The sine reference is evaluated by rotating its phasor one step at a time (four
-    multiplies instead of a sin and a cos, which were 40 % of the loop's cost). The phasor
-    is set exactly at the first step and at every multiple of SINE_RESYNC_STEPS, so rounding
-    stays below 1e-13 and the trajectory does not depend on how the run is cut into blocks.
+    The reference (``rkind``, ``rp``, table ``rtab``, phasor state ``rs``) is evaluated by
+    :func:`core.reference.reference_step`.
     """
     # Parameters into tuples (registers): LLVM cannot prove that the arrays do not alias
     # ``out`` and would reload them on every step otherwise.
@@ -81,28 +88,14 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rs, rk0, rth0,
     rot_c, rot_s = math.cos(rp[1] * dt), math.sin(rp[1] * dt)
     sync = (k0 - rk0) % SINE_RESYNC_STEPS
     for k in range(out.shape[1]):
-        if rkind == R_SINE:
-            if sync == 0 or started == 0.0:
-                ph_s, ph_c = sine_phasor_exact(rp, k0 + k - rk0, dt)
-                started = 1.0
-            w_ref, dw_ref, th_ref = sine_from_phasor(rp, ph_s, ph_c)
-            ph_s, ph_c = ph_s * rot_c + ph_c * rot_s, ph_c * rot_c - ph_s * rot_s
-            sync += 1
-            if sync == SINE_RESYNC_STEPS:
-                sync = 0
-        else:
-            w_ref, dw_ref, th_ref = reference_at(rkind, rp, (k0 + k - rk0) * dt)
+        w_ref, dw_ref, th_ref, ph_s, ph_c, started, sync = reference_step(
+            rkind, rp, rtab, k0 + k - rk0, dt, ph_s, ph_c, started, sync, rot_c, rot_s
+        )
         th_ref += rth0
         fh = f_hat(omega, omega_prev, W1, W2)
-        e = w_ref - omega
-        if ckind == 3:
-            u = nfl_step(e, th_ref - theta, dw_ref, fh, cp[0], cp[4], cp[5], cp[6])
-        elif ckind == 2:
-            u, integ, filt = pid_step(e, integ, filt, cp[0], cp[1], cp[2], cp[3], cp[6], dt)
-        elif ckind == 1:
-            u, integ = pi_step(e, integ, cp[0], cp[1], cp[6], dt)
-        else:
-            u = open_loop_step(u_ref[k], cp[6])
+        u, integ, filt = controller_step(
+            ckind, cp, w_ref - omega, th_ref - theta, dw_ref, fh, integ, filt, u_ref[k], dt
+        )
         theta_n, omega_n, fr = rig_step(theta, omega, u, fp, plant)
         out[0, k] = theta
         out[1, k] = omega
@@ -136,6 +129,9 @@ class LoopConfig:
     friction: FrictionModel = NOMINAL_FRICTION
     J_hat_A_per_rps2: float | None = None
     """NFL's inertia estimate [A per rps/s]; None = the rig's J'"""
+    standin: object = None
+    """None: the nominal rig (``rig``, ``friction``); a :class:`core.standin.Standin`: that unit
+    with its effects is the plant instead (the controller still uses the datasheet's ``rig``)"""
 
     def __post_init__(self) -> None:
         if self.controller not in KIND:
@@ -186,6 +182,7 @@ class ClosedLoop:
         if reset_controller or (reset_controller is None and old is not None and old.controller != config.controller):
             self.cs[:] = 0.0
         self.config = config
+        self._configure_standin(old, config)
         self._plant = plant_vector(config.rig)
         self._fp = config.friction.kernel_params()
         self._cp = config.controller_vector()
@@ -194,7 +191,39 @@ class ClosedLoop:
         self._W2 = np.ascontiguousarray(config.weights.W2, dtype=float)
         if old is None or old.reference != config.reference:
             self._rkind, self._rp = config.reference.kernel_params()
+            self._rtab = kernel_table(config.reference)
             self._rs = np.zeros(3)  # sine phasor: sin, cos, started (0/1)
+
+    def _configure_standin(self, old: LoopConfig | None, config: LoopConfig) -> None:
+        sd = config.standin
+        if sd is None:
+            self._sd = None
+            return
+        from core.standin import kernel as K
+
+        plant, fp, flags, ep = sd.kernel()
+        was = getattr(self, "_sd", None)
+        if was is None:  # switching in: start from the present motion, bristles relaxed
+            self._xs, self._buf = sd.initial_state(float(self.x[0]), float(self.x[1]))
+            self._xs[K.X_SEEN_PREV] = self.x[2]
+            self._xs[K.X_INTEG], self._xs[K.X_FILT] = self.cs
+        else:
+            if (flags ^ was[2]) & K.F_TWO_MASS:  # the carriage joins or leaves the motor
+                self._xs[K.X_THETA_C], self._xs[K.X_OMEGA_C] = self._xs[K.X_THETA_M], self._xs[K.X_OMEGA_M]
+            if (flags ^ was[2]) & K.F_SENSING:
+                _, buf = sd.initial_state(float(self._xs[K.X_THETA_M]))
+                self._buf[K.DELAY_RING :] = buf[K.DELAY_RING :]
+                self._xs[K.X_OMEGA_F] = self._xs[K.X_OMEGA_M]
+            if not flags & K.F_LAG:
+                self._xs[K.X_I] = 0.0
+        self._sd = (plant, fp, flags, ep)
+
+    def reset_state(self, theta_rev: float) -> None:
+        """At rest at ``theta_rev`` [rev] with the controller's states zero."""
+        self.x[:] = (theta_rev, 0.0, 0.0)
+        self.cs[:] = 0.0
+        if self._sd is not None:
+            self._xs, self._buf = self.config.standin.initial_state(theta_rev)
 
     @property
     def t_s(self) -> float:
@@ -207,6 +236,8 @@ class ClosedLoop:
         ``kernel=run_block.py_func`` runs the same loop in the interpreter.
         """
         u_ref = np.ascontiguousarray(np.broadcast_to(np.asarray(u_ref_A, dtype=float), (n_steps,)))
+        if self._sd is not None:
+            return self._run_standin(n_steps, u_ref, kernel)
         out = np.empty((7, n_steps))
         kernel(
             self.k,
@@ -220,6 +251,7 @@ class ClosedLoop:
             self._W2,
             self._rkind,
             self._rp,
+            self._rtab,
             self._rs,
             self.ref_k0,
             self.ref_theta0_rev,
@@ -242,6 +274,49 @@ class ClosedLoop:
                 "friction_hat": out[OUT_FHAT],
                 "friction": out[OUT_FRICTION],
                 "error": w_ref - out[OUT_OMEGA],
+                "theta_motor": out[OUT_THETA],  # one rigid inertia: the motor is the carriage
+                "omega_motor": out[OUT_OMEGA],
             },
             {"controller": self.config.controller},
+        )
+
+    def _run_standin(self, n_steps: int, u_ref: np.ndarray, kernel) -> Trace:
+        from core.standin import kernel as K
+
+        if kernel is run_block:
+            kernel = K.standin_block
+        elif kernel is run_block.py_func:
+            kernel = K.standin_block.py_func
+        plant, fp, flags, ep = self._sd
+        xs = self._xs
+        xs[K.X_INTEG], xs[K.X_FILT] = self.cs
+        out = np.empty((K.N_OUT, n_steps))
+        kernel(
+            self.k, xs, self._buf, plant, fp, flags, ep, self._kind, self._cp, self._W1, self._W2,
+            self._rkind, self._rp, self._rtab, self._rs, self.ref_k0, self.ref_theta0_rev, u_ref, out,
+        )  # fmt: skip
+        self.cs[:] = xs[K.X_INTEG], xs[K.X_FILT]
+        # what the rest of the project reads as "the state": what the sensors say
+        self.x[:] = (xs[K.X_THETA_M], xs[K.X_OMEGA_M], xs[K.X_SEEN_PREV])
+        t = (self.k + np.arange(n_steps)) * self.config.rig.dt_s
+        self.k += n_steps
+        w_ref = out[K.O_OMEGA_REF]
+        travel = self.config.rig.travel_m_per_rev
+        return Trace(
+            {
+                "t": t,
+                "omega_ref": w_ref,
+                "theta_ref": out[K.O_THETA_REF],
+                "omega": out[K.O_OMEGA],
+                "theta": out[K.O_THETA],
+                "x": out[K.O_THETA_C] * travel,
+                "u": out[K.O_U],
+                "i": out[K.O_I],
+                "friction_hat": out[K.O_FHAT],
+                "friction": out[K.O_FRICTION],
+                "error": w_ref - out[K.O_OMEGA],
+                "theta_motor": out[K.O_THETA_M],
+                "omega_motor": out[K.O_OMEGA_M],
+            },
+            {"controller": self.config.controller, "rig": "standin"},
         )

@@ -12,6 +12,8 @@ SIGNAL_UNITS: dict[str, str] = {
     "friction_hat": "A",
     "error": "rps",
     "friction": "A",  # the simulated rig's true friction, for checks (not a sensor)
+    "theta_motor": "rev",  # the simulated motor's true angle and velocity (the sensors may differ)
+    "omega_motor": "rps",
 }
 
 MODES = ("idle", "identify", "train", "track")

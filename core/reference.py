@@ -17,7 +17,9 @@ from numba import njit
 from core.errors import ParameterError
 from core.params import TRACK_AMPLITUDE_RPS, TRACK_FREQUENCY_RAD_S
 
-R_SINE, R_CONSTANT, R_STEP = 1, 2, 3
+R_SINE, R_CONSTANT, R_STEP, R_TABLE = 1, 2, 3, 4
+NO_TABLE = np.zeros((3, 1))
+"""the table argument of the compiled loop when the reference is analytic"""
 
 
 @njit(cache=True)
@@ -50,6 +52,45 @@ def sine_phasor_exact(rp, k, dt):
     """(sin, cos) of f*t at step ``k`` (t = k*dt [s]), from sin and cos themselves."""
     ph = rp[1] * (k * dt)
     return math.sin(ph), math.cos(ph)
+
+
+@njit(cache=True)
+def table_at(tab, j, dt):
+    """Row ``j`` of a tabulated reference (3 x N: omega_d [rps], d omega_d/dt [rps/s], theta_d
+    [rev] at steps 0..N-1); before it, rest at 0; after it, the last velocity held."""
+    n = tab.shape[1]
+    if j < 0:
+        return 0.0, 0.0, 0.0
+    if j < n:
+        return tab[0, j], tab[1, j], tab[2, j]
+    return tab[0, n - 1], 0.0, tab[2, n - 1] + tab[0, n - 1] * (j - n + 1) * dt
+
+
+@njit(cache=True)
+def reference_step(rkind, rp, rtab, j, dt, ph_s, ph_c, started, sync, rot_c, rot_s):
+    """The reference at step ``j`` of its own clock, as the compiled loops evaluate it.
+
+    Returns (omega_d [rps], d omega_d/dt [rps/s], theta_d [rev], and the advanced sine phasor
+    state ph_s, ph_c, started, sync). The sine is evaluated by rotating its phasor one step at
+    a time (four multiplies instead of a sin and a cos, which were 40 % of the loop's cost),
+    set exactly at the first step and at every multiple of SINE_RESYNC_STEPS so rounding stays
+    below 1e-13 and the trajectory does not depend on how a run is cut into blocks.
+    """
+    if rkind == 1:
+        if sync == 0 or started == 0.0:
+            ph_s, ph_c = sine_phasor_exact(rp, j, dt)
+            started = 1.0
+        w, dw, th = sine_from_phasor(rp, ph_s, ph_c)
+        ph_s, ph_c = ph_s * rot_c + ph_c * rot_s, ph_c * rot_c - ph_s * rot_s
+        sync += 1
+        if sync == SINE_RESYNC_STEPS:
+            sync = 0
+        return w, dw, th, ph_s, ph_c, started, sync
+    if rkind == 4:
+        w, dw, th = table_at(rtab, j, dt)
+        return w, dw, th, ph_s, ph_c, started, sync
+    w, dw, th = reference_at(rkind, rp, j * dt)
+    return w, dw, th, ph_s, ph_c, started, sync
 
 
 @njit(cache=True)
@@ -127,6 +168,39 @@ class Step(_Reference):
 
     def kernel_params(self):
         return R_STEP, np.array([self.value_rps, self.at_s, 0.0, 0.0])
+
+
+@dataclass(frozen=True, eq=False)
+class Table(_Reference):
+    """A reference given sample by sample at the loop's step (the gap probe): ``table`` is
+    3 x N, omega_d [rps], d omega_d/dt [rps/s], theta_d [rev] at steps 0..N-1; after its end
+    the last velocity is held. Compared by identity (it is large)."""
+
+    table: np.ndarray
+    dt_s: float
+    name: str = "table"
+
+    def __post_init__(self) -> None:
+        tab = np.ascontiguousarray(self.table, dtype=float)
+        if tab.ndim != 2 or tab.shape[0] != 3 or tab.shape[1] < 1 or not np.isfinite(tab).all():
+            raise ParameterError("a tabulated reference is a finite 3 x N array")
+        object.__setattr__(self, "table", tab)
+
+    @property
+    def duration_s(self) -> float:
+        return self.table.shape[1] * self.dt_s
+
+    def kernel_params(self):
+        return R_TABLE, np.zeros(4)
+
+    def sample(self, t_s):
+        j = np.clip(np.round(np.asarray(t_s, dtype=float) / self.dt_s).astype(int), 0, self.table.shape[1] - 1)
+        return self.table[0, j], self.table[1, j], self.table[2, j]
+
+
+def kernel_table(reference) -> np.ndarray:
+    """The table argument of the compiled loops for ``reference``."""
+    return reference.table if isinstance(reference, Table) else NO_TABLE
 
 
 def make_reference(kind: str, **kw):

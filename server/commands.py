@@ -96,6 +96,33 @@ Controller = Literal["open_loop", "pi", "pid", "nfl"]
 Speed = Literal["1", "10", "max"]
 
 
+EffectName = Literal[
+    "dynamic_friction",
+    "position_friction",
+    "direction_asymmetry",
+    "cogging",
+    "string_compliance",
+    "backlash",
+    "current_lag",
+    "velocity_sensing",
+    "time_delay",
+    "thermal_drift",
+    "payload",
+]
+EffectParams = dict[Annotated[str, Field(max_length=40)], float | int | str]
+
+
+class RigPatch(Strict):
+    """Which rig the loop simulates: the nominal one, or the stand-in with a scenario and/or
+    effects (effects replace the scenario's effect of the same name). Parameters of each effect
+    as in ``core.standin.effects``; validated by building the rig."""
+
+    fidelity: Literal["nominal", "standin"]
+    scenario: Annotated[str, Field(max_length=64, pattern=r"^[A-Za-z0-9_-]+$")] | None = None
+    effects: Annotated[dict[EffectName, EffectParams], Field(max_length=11)] | None = None
+    seed: int | None = Field(None, ge=0, le=2**31 - 1, description="unit spread; none: the datasheet's unit")
+
+
 class ParamsPatch(Strict):
     """Partial update of the live settings; fields left out keep their values."""
 
@@ -106,6 +133,7 @@ class ParamsPatch(Strict):
     speed: Speed | None = Field(None, description="x1, x10 or as fast as possible")
     u_ref_A: float | None = Field(None, ge=-1.5, le=1.5, description="open-loop current reference [A]")
     limits: LimitsPatch | None = None
+    rig: RigPatch | None = Field(None, description="switch the simulated rig, live")
 
 
 class ModeRequest(Strict):

@@ -3,12 +3,17 @@ a validated patch into them. Owned by the loop thread; everyone else sees JSON s
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field, fields, replace
+from functools import lru_cache
 
 from core.control import NFLGains, PIDGains, PIGains
+from core.errors import ParameterError
 from core.network.model import PAPER_WEIGHTS, make_weights
 from core.params import GAIN_SETS, IDENTIFY_PI_GAINS, TRIP_LIMITS, NetworkWeights, TripLimits
 from core.reference import make_reference
+from core.standin import make_effect
+from core.standin.scenarios import build_standin
 from server.commands import ParamsPatch
 
 
@@ -25,6 +30,12 @@ class LiveSettings:
     speed: str = "1"
     u_ref_A: float = 0.0
     limits: TripLimits = TRIP_LIMITS
+    rig_doc: dict = field(default_factory=lambda: {"fidelity": "nominal"})
+
+    @property
+    def standin(self):
+        """The stand-in of ``rig_doc`` (None for the nominal rig)."""
+        return _standin(json.dumps(self.rig_doc, sort_keys=True))
 
     @property
     def reference(self):
@@ -35,6 +46,18 @@ class LiveSettings:
     def speed_factor(self) -> float | None:
         """wall-clock pacing factor; None = as fast as possible"""
         return None if self.speed == "max" else float(self.speed)
+
+
+@lru_cache(maxsize=16)
+def _standin(doc_json: str):
+    doc = json.loads(doc_json)
+    if doc["fidelity"] == "nominal":
+        if doc.get("scenario") or doc.get("effects"):
+            raise ParameterError("a scenario or effects need fidelity 'standin'")
+        return None
+    effects = tuple(make_effect(k, **v) for k, v in (doc.get("effects") or {}).items())
+    seed = doc.get("seed")
+    return build_standin(doc.get("scenario"), effects, seed=seed, spread=seed is not None, noise=False)
 
 
 def _set(obj, updates: dict):
@@ -72,6 +95,9 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
         out["u_ref_A"] = p.u_ref_A
     if p.limits is not None:
         out["limits"] = _set(s.limits, p.limits.model_dump())
+    if p.rig is not None:
+        out["rig_doc"] = p.rig.model_dump(exclude_none=True)
+        _standin(json.dumps(out["rig_doc"], sort_keys=True))  # builds it: validates
     return replace(s, **out)
 
 
@@ -89,4 +115,5 @@ def settings_doc(s: LiveSettings) -> dict:
         "speed": s.speed,
         "u_ref_A": s.u_ref_A,
         "limits": {f.name: getattr(s.limits, f.name) for f in fields(s.limits)},
+        "rig": dict(s.rig_doc),
     }

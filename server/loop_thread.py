@@ -19,7 +19,7 @@ import queue
 import threading
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -222,6 +222,7 @@ class LoopThread(threading.Thread):
             reference=reference if reference is not None else self.s.reference,
             rig=self.rig,
             friction=self.friction,
+            standin=self.s.standin,
         )
 
     def _event(self, kind: str, **detail) -> None:
@@ -244,8 +245,9 @@ class LoopThread(threading.Thread):
             "software": LIBRARY,
             "rig": rig,
             "friction": {"model": type(self.friction).__name__, **asdict(self.friction)},
-            "fidelity": "nominal",
-            "effects": [],
+            "fidelity": self.s.rig_doc["fidelity"],
+            "scenario": self.s.rig_doc.get("scenario"),
+            "effects": self.s.standin.describe()["effects"] if self.s.standin is not None else {},
             "mode": self.mode,
             "controller": self.loop.config.controller if self.mode != "track" else self.s.controller,
             "gains": doc["gains"],
@@ -324,6 +326,9 @@ class LoopThread(threading.Thread):
         self.s = new
         if new.speed != old.speed:
             self._anchor = None
+        if new.rig_doc != old.rig_doc:  # the plant changes under the running controller
+            self.loop.configure(replace(self.loop.config, standin=new.standin))
+            self._event("rig", rig=new.rig_doc)
         if self.mode == "track" and self.activity is None:
             self.loop.configure(self._config(new.controller), reset_controller=new.controller != old.controller)
             if new.reference_doc != old.reference_doc:
@@ -460,8 +465,7 @@ class LoopThread(threading.Thread):
         if not (finite and all(np.isfinite(a).all() for a in sig)):
             last = tr["theta"][np.isfinite(tr["theta"])]
             theta = float(np.clip(last[-1], -self.rig.stroke_rev, self.rig.stroke_rev)) if last.size else 0.0
-            self.loop.x[:] = (theta, 0.0, 0.0)
-            self.loop.cs[:] = 0.0
+            self.loop.reset_state(theta)
             self._safe_stop("non_finite", "a non-finite number in the rig or the controller")
             return
         driving = self.mode in ("track", "identify") or self.activity == "homing"

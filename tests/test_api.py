@@ -124,6 +124,49 @@ def test_command_during_track_changes_the_trajectory_from_that_block(srv):
     assert not np.array_equal(loop2.run(k1 - k0 + 2000)["omega"], want)
 
 
+def test_rig_switches_live_between_nominal_and_a_stand_in(srv):
+    from core.standin import Standin, make_effect
+
+    base, server = srv
+    hub = app_of(server).state.hub
+    r0 = httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).json()
+    time.sleep(0.3)
+    rig = {"fidelity": "standin", "effects": {"cogging": {"amplitude_A": 0.03, "per_rev": 8}, "backlash": {}}}
+    r1 = httpx.patch(f"{base}/api/params", json={"rig": rig})
+    assert r1.status_code == 200, r1.text
+    time.sleep(0.3)
+    r2 = httpx.patch(f"{base}/api/params", json={"rig": {"fidelity": "nominal"}}).json()
+    time.sleep(0.3)
+    st = httpx.get(f"{base}/api/state").json()
+    assert st["params"]["rig"] == {"fidelity": "nominal"} and st["mode"] == "track" and st["trip"] is None
+    assert any(e["kind"] == "rig" for e in st["events"])
+    blocks, _ = hub.since(0)
+    rec = Trace.concat([tr for _, tr in blocks])
+    dt = 1e-4
+    k0, k1, k2 = (round(r["applied_at_s"] / dt) for r in (r0, r1.json(), r2))
+    sel = (np.round(rec["t"] / dt) >= k0) & (np.round(rec["t"] / dt) < k2 + 1000)
+    # re-simulate headless: nominal, then the stand-in from k1, then nominal again from k2
+    loop = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
+    loop.k = k0
+    cfg = LoopConfig(controller="nfl", gains=GAIN_SETS["sim"]["nfl"])
+    loop.configure(cfg, reset_controller=True)
+    loop.restart_reference()
+    a = loop.run(k1 - k0)
+    sd = Standin.unit((make_effect("cogging", amplitude_A=0.03, per_rev=8), make_effect("backlash")), spread=None)
+    loop.configure(replace(cfg, standin=sd))
+    b = loop.run(k2 - k1)
+    loop.configure(cfg)
+    c = loop.run(1000)
+    want = np.concatenate([a["omega"], b["omega"], c["omega"]])
+    assert np.array_equal(rec["omega"][sel], want)
+    # and the switch mattered: the nominal rig throughout gives another trajectory
+    nominal = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
+    nominal.k = k0
+    nominal.configure(cfg, reset_controller=True)
+    nominal.restart_reference()
+    assert not np.array_equal(nominal.run(len(want))["omega"], want)
+
+
 BAD_REST = [
     ("PATCH", "/api/params", b"{not json"),
     ("PATCH", "/api/params", json.dumps({"gains": {"pid": {"kp": "fast"}}})),
@@ -140,6 +183,13 @@ BAD_REST = [
     ("PATCH", "/api/params", json.dumps({"speed": "100"})),
     ("PATCH", "/api/params", json.dumps({"gains": {"pid": {"kp": 0.03}}, "limits": {"overspeed_rps": -1}})),
     ("PATCH", "/api/params", b"[]"),
+    ("PATCH", "/api/params", json.dumps({"rig": {"fidelity": "lab"}})),
+    ("PATCH", "/api/params", json.dumps({"rig": {"fidelity": "standin", "scenario": "no-such"}})),
+    ("PATCH", "/api/params", json.dumps({"rig": {"fidelity": "standin", "scenario": "../../etc"}})),
+    ("PATCH", "/api/params", json.dumps({"rig": {"fidelity": "standin", "effects": {"gremlins": {}}}})),
+    ("PATCH", "/api/params", json.dumps({"rig": {"fidelity": "standin", "effects": {"cogging": {"per_rev": 2.5}}}})),
+    ("PATCH", "/api/params", b'{"rig": {"fidelity": "standin", "effects": {"backlash": {"gap_rev": NaN}}}}'),
+    ("PATCH", "/api/params", json.dumps({"rig": {"fidelity": "nominal", "scenario": "lab-rig"}})),
     ("PATCH", "/api/params", b"x" * (1024 * 1024)),
     ("POST", "/api/mode", json.dumps({"mode": "dance"})),
     ("POST", "/api/mode", json.dumps({"mode": "train"})),  # no identification yet: 409

@@ -183,3 +183,25 @@ def test_out_of_range_value_is_refused_visibly(browser, served):
     assert httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == 500.0
     until(lambda: page.get_by_label("kv value").input_value() == "500", what="the field to be reset")
     page.close()
+
+
+def test_rig_is_switched_from_the_page(browser, served):
+    base, url, _ = served
+    page = open_page(browser, url)
+    # viser's text field names an id its input does not carry: find it after its label
+    field = page.locator("xpath=//label[normalize-space()='Effects']/following::input[1]")
+    field.fill("cogging:amplitude_A=0.02; backlash")
+    field.press("Enter")
+    page.get_by_role("button", name="Apply rig").click()
+    want = {
+        "fidelity": "standin",
+        "effects": {"cogging": {"amplitude_A": 0.02, "per_rev": 8, "phase_rad": 0.0}, "backlash": {"gap_rev": 0.02}},
+    }
+    until(lambda: httpx.get(f"{base}/api/params").json()["rig"] == want, what="the rig on the server")
+    page.get_by_text("effects: cogging, backlash").wait_for(timeout=T)
+    field.fill("gremlins")
+    field.press("Enter")
+    page.get_by_role("button", name="Apply rig").click()
+    page.get_by_text("unknown effect").first.wait_for(timeout=T)
+    assert httpx.get(f"{base}/api/params").json()["rig"] == want
+    page.close()

@@ -29,6 +29,8 @@ from core.errors import DataError, StribeckError
 from core.network.model import make_weights
 from core.recording.csv_io import write_csv
 from core.recording.mcap_io import csv_meta, read_recording
+from core.standin import parse_effect
+from core.standin.scenarios import load_scenario, scenario_names
 from server import commands as cm
 from server.capture import RECORDING_NAME
 from server.hub import Hub
@@ -179,6 +181,15 @@ class Panel:
         apply_trained = gui.add_button("Apply trained weights")
         apply_trained.on_click(lambda e: self._send(e.client, cm.ApplyTrainingOp(op="apply_training")))
         self.trip_text = gui.add_markdown("")
+        with gui.add_folder("Rig"):
+            self.rig_choice = gui.add_dropdown("Rig", ("nominal", *scenario_names()), initial_value="nominal")
+            self.rig_effects = gui.add_text("Effects", "")
+            gui.add_markdown(
+                "effects: `NAME[:key=value,...]` separated by `;`, e.g. `cogging:amplitude_A=0.02; backlash`"
+            )
+            apply_rig = gui.add_button("Apply rig")
+            apply_rig.on_click(self._on_rig)
+            self.rig_text = gui.add_markdown("rig: **nominal**")
         self.animate = gui.add_checkbox(
             "Animate 3-D view",
             True,
@@ -188,6 +199,22 @@ class Panel:
             with gui.add_folder("Access"):
                 tok = gui.add_text("Token", "")
                 tok.on_update(lambda e: self._on_token(e, tok))
+
+    def _on_rig(self, e) -> None:
+        """The stand-in of the chosen scenario plus the typed effects (none: the nominal rig)."""
+        try:
+            effects = {x.name: x.params() for x in map(parse_effect, filter(None, self.rig_effects.value.split(";")))}
+        except StribeckError as exc:
+            if e.client is not None:
+                e.client.add_notification("Refused", str(exc), color="red", auto_close_seconds=6.0)
+            return
+        choice = self.rig_choice.value
+        doc: dict = {"fidelity": "nominal" if choice == "nominal" and not effects else "standin"}
+        if choice != "nominal":
+            doc["scenario"] = choice
+        if effects:
+            doc["effects"] = effects
+        self._patch(e.client, rig=doc)
 
     def _on_token(self, e, handle) -> None:
         if e.client is None:
@@ -636,6 +663,16 @@ class Panel:
         for i, val in enumerate(self.w2):
             self._put(("w2", i), val, net["W2"][i])
         self._put("u_ref", self.u_ref, p["u_ref_A"])
+        rig = p.get("rig") or {"fidelity": "nominal"}
+        if self._synced.get("rig") != rig:
+            self._synced["rig"] = rig
+            names = [x.name for x in load_scenario(rig["scenario"])] if rig.get("scenario") else []
+            names += [n for n in rig.get("effects") or {} if n not in names]
+            self.rig_text.content = (
+                f"rig: **{rig['fidelity']}**"
+                + (f" ({rig['scenario']})" if rig.get("scenario") else "")
+                + (" - effects: " + ", ".join(names) if names else "")
+            )
 
     @staticmethod
     def _display_html(st: dict) -> str:

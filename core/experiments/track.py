@@ -47,12 +47,22 @@ def track(
     reference: Sine = PAPER_REFERENCE,
     rig=NOMINAL_RIG,
     friction=NOMINAL_FRICTION,
+    standin=None,
 ) -> TrackResult:
     """Run ``cycles`` periods of ``reference`` from rest at theta = 0 and score them.
-    ``gains`` default to the ``gain_set`` (sim or exp) of ``controller``."""
+    ``gains`` default to the ``gain_set`` (sim or exp) of ``controller``; ``standin`` (a
+    :class:`core.standin.Standin`) replaces the nominal plant."""
     gains = GAIN_SETS[gain_set][controller] if gains is None else gains
     loop = ClosedLoop(
-        LoopConfig(controller=controller, gains=gains, weights=weights, reference=reference, rig=rig, friction=friction)
+        LoopConfig(
+            controller=controller,
+            gains=gains,
+            weights=weights,
+            reference=reference,
+            rig=rig,
+            friction=friction,
+            standin=standin,
+        )
     )
     n = math.ceil(cycles * reference.period_s / rig.dt_s)
     tr = loop.run(n)

@@ -1,0 +1,1 @@
+"""Sim-to-real gap diagnosis: what measured and simulated runs say about the friction drive."""
