@@ -233,6 +233,68 @@ def cmd_bench_server(args) -> None:
     _emit(args, d, text)
 
 
+def cmd_diagnose(args) -> None:
+    from core.diagnosis.data import load
+    from core.diagnosis.report import format_diagnosis
+
+    if args.adapter == "emps":
+        from core.diagnosis.realdata import diagnose_emps
+
+        doc = diagnose_emps(args.file, args.validate)
+        if args.report:
+            from core.diagnosis.report import write_report
+
+            doc["report"] = str(write_report(doc, None, args.report))
+        _emit(args, doc, format_diagnosis(doc))
+        return
+    if args.adapter in ("hsm150", "rack-pinion"):
+        from core.diagnosis import realdata
+
+        if args.validate:
+            raise StribeckError("--validate goes with --adapter emps")
+        fn = realdata.diagnose_hsm150 if args.adapter == "hsm150" else realdata.diagnose_rack_pinion
+        doc = fn(args.file)
+        _emit(args, doc, json.dumps(doc, indent=1, default=str))
+        return
+    if args.validate:
+        raise StribeckError("--validate needs --adapter emps")
+    from core.diagnosis.pipeline import diagnose
+
+    with _progress(not args.json) as say:
+        doc = diagnose(load(args.file), device=args.device, progress=say, keep_series=bool(args.report))
+    series = doc.pop("_series", None)
+    if args.report:
+        from core.diagnosis.report import write_report
+
+        doc["report"] = str(write_report(doc, series, args.report))
+    _emit(args, doc, format_diagnosis(doc))
+
+
+def _progress(show: bool):
+    from contextlib import contextmanager
+
+    from tqdm import tqdm
+
+    @contextmanager
+    def cm():
+        with tqdm(total=100, disable=not show, desc="diagnose", bar_format="{l_bar}{bar}| {postfix}") as bar:
+
+            def say(f, text):
+                bar.n = round(100 * f)
+                bar.set_postfix_str(text)
+
+            yield say
+
+    return cm()
+
+
+def cmd_gap_benchmark(args) -> None:
+    from core.diagnosis.benchmark import format_benchmark, gap_benchmark
+
+    d = gap_benchmark(seed=args.seed, cases=args.cases, progress=not args.json)
+    _emit(args, d, format_benchmark(d))
+
+
 def cmd_serve(args) -> None:
     from server.main import serve
 
@@ -289,6 +351,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=float, default=1000.0, help="sample rate [Hz], interval means, up to 10000")
     s.add_argument("--label", action="store_true", help="write the effects and their parameters into the metadata")
     s.add_argument("--out", metavar="FILE", help="FILE.csv (interchange CSV) or FILE.mcap")
+    s = add("diagnose", cmd_diagnose, "where, why and how far a recording departs from the simulation")
+    s.add_argument("file", help="an interchange CSV or an MCAP recording")
+    s.add_argument(
+        "--adapter",
+        choices=("emps", "hsm150", "rack-pinion"),
+        help="a real data set's units, columns and controller (hsm150, rack-pinion: FILE is its folder)",
+    )
+    s.add_argument("--validate", metavar="FILE2", help="score the fitted models on a second recording (with --adapter)")
+    s.add_argument("--report", metavar="DIR", help="write PNG figures and index.html into DIR")
+    s.add_argument("--device", default="cpu", help="torch device for the batched fits (cpu, cuda)")
+    s = add("gap-benchmark", cmd_gap_benchmark, "the diagnosis on stand-in recordings whose effect it is not told")
+    s.add_argument("--seed", type=int, default=1, help="seed of the cases (the thresholds were set on seed 1000)")
+    s.add_argument("--cases", type=int, default=2, help="draws of each effect (and null cases)")
     s = add("serve", cmd_serve, "run the rig in real time behind the REST/websocket API (and the panel)")
     s.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     s.add_argument("--port", type=int, default=8000, help="API port")

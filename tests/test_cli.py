@@ -73,3 +73,33 @@ def test_bench_quick_prints_figures_and_ratios():
     # the baselines run the same loop: same trajectory
     assert doc["baselines"]["python_max_abs_diff_rps"] == 0.0
     assert doc["baselines"]["control_max_abs_diff_rps"] < 1e-9
+
+
+def test_record_writes_csv_and_mcap_that_name_no_effect_unless_labelled(tmp_path):
+    from core.recording.csv_io import read_csv
+    from core.recording.mcap_io import read_recording
+
+    out = tmp_path / "probe.csv"
+    doc = json.loads(
+        stribeck(
+            "record", "--rig", "standin", "--effect", "cogging:amplitude_A=0.02,per_rev=9", "--protocol", "tracking",
+            "--seed", "4", "--rate", "2000", "--out", str(out), "--json",
+        ).stdout
+    )  # fmt: skip
+    tr = read_csv(out)
+    assert tr.meta == {"source": "stand-in", "protocol": "tracking"}
+    assert set(tr.signals) == {"t", "u", "omega", "theta", "x", "i", "omega_ref"}
+    assert abs(1 / (tr["t"][1] - tr["t"][0]) - 2000) < 1 and doc["samples"] == len(tr)
+    mc = tmp_path / "probe.mcap"
+    stribeck(
+        "record", "--rig", "standin", "--scenario", "lab-rig", "--protocol", "tracking", "--label", "--out", str(mc)
+    )
+    rec = read_recording(mc)
+    meta = rec.metadata["stribeck.recording"]
+    assert meta["protocol"] == "tracking" and "dynamic_friction" in meta["effects"]
+    assert len(rec.trace) > 50_000 and not list(tmp_path.glob("*.part"))
+    for bad in (["--effect", "nope"], ["--rate", "20000"], ["--out", str(tmp_path / "x.txt")], ["--scenario", "x"]):
+        args = ["record", "--rig", "standin", "--protocol", "tracking", "--out", str(tmp_path / "b.csv"), *bad]
+        p = stribeck(*args, check=False)
+        assert p.returncode == 2 and "error" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "b.csv").exists()

@@ -75,7 +75,7 @@ def test_page_loads_and_is_drawn(browser, served):
     scene, panel = img[:, : int(w * 0.6)], img[:, int(w * 0.72) :]
     assert scene.std() > 0.02 and panel.std() > 0.02  # the 3-D canvas and the panel both drawn
     assert len(np.unique((scene * 255).astype(int).reshape(-1, 3), axis=0)) > 50
-    for tab in ("Experiment", "Gains", "Network", "Plots", "Capture", "Recordings", "Sets"):
+    for tab in ("Experiment", "Gains", "Network", "Plots", "Capture", "Recordings", "Sets", "Diagnose"):
         assert page.get_by_role("tab", name=tab).count() == 1
     page.close()
 
@@ -204,4 +204,68 @@ def test_rig_is_switched_from_the_page(browser, served):
     page.get_by_role("button", name="Apply rig").click()
     page.get_by_text("unknown effect").first.wait_for(timeout=T)
     assert httpx.get(f"{base}/api/params").json()["rig"] == want
+    page.close()
+
+
+def test_diagnose_upload_names_are_made_safe():
+    from web.panel import safe_upload_name
+
+    assert safe_upload_name("gap probe (1).csv") == "gapprobe1.csv"
+    assert safe_upload_name("Run_2.CSV") == "Run_2.csv"
+    for bad in ("../evil.csv", "a/b.csv", "a\\b.csv", "notes.txt", ".csv", "", "é.csv"):
+        with pytest.raises(ValueError):
+            safe_upload_name(bad)
+
+
+def _stand_in_recording(folder: Path) -> bytes:
+    from core.recording.csv_io import write_csv
+    from core.recording.record import record
+    from core.standin import Standin, make_effect
+
+    tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_csv(tr, folder / "cogging.csv", tr.meta)
+    return (folder / "cogging.csv").read_bytes()
+
+
+def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
+    base, url, tmp = served
+    data = _stand_in_recording(tmp / "recordings")
+    page = open_page(browser, url)
+    page.get_by_role("tab", name="Diagnose").click()
+    page.get_by_role("button", name="Refresh recordings").click()
+    chosen = page.locator("xpath=//label[normalize-space()='Diagnose recording']/following::input[1]")
+    until(lambda: chosen.input_value() == "cogging.csv", what="the recording in the dropdown")
+    upload = page.locator("input[type=file]")
+    upload.set_input_files(files=[{"name": "notes.txt", "mimeType": "text/plain", "buffer": b"t,u\n"}])
+    page.get_by_text("only .csv files can be uploaded").first.wait_for(timeout=T)
+    upload.set_input_files(files=[{"name": "gap probe.csv", "mimeType": "text/csv", "buffer": data}])
+    until(lambda: chosen.input_value() == "gapprobe.csv", what="the upload to be saved and selected")
+    assert (tmp / "recordings" / "gapprobe.csv").read_bytes() == data
+    t0 = time.monotonic()
+    page.get_by_role("button", name="Run diagnosis").click()
+    page.get_by_text("diagnosis of gapprobe.csv:").first.wait_for(timeout=T)
+    page.get_by_role("button", name="Run diagnosis").click()
+    page.get_by_text("already running").first.wait_for(timeout=T)
+    page.get_by_text("top effect: cogging").first.wait_for(timeout=180_000)
+    elapsed = time.monotonic() - t0
+    page.get_by_text("closed-loop velocity NRMSE").first.wait_for(timeout=T)
+    page.get_by_text("current residual").first.wait_for(timeout=T)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.get_by_text("Where the gap lies").first.scroll_into_view_if_needed()
+    page.screenshot(path=str(ARTIFACTS / "diagnose.png"))
+    page.get_by_text("closed loop: velocity").first.scroll_into_view_if_needed()
+    time.sleep(1.0)
+    page.screenshot(path=str(ARTIFACTS / "diagnose-plots.png"))
+    page.get_by_role("button", name="Apply found effect to the simulated rig").click()
+    rig = until(
+        lambda: (r := httpx.get(f"{base}/api/params").json()["rig"]).get("effects") and r,
+        what="the found effect on the rig",
+    )
+    assert rig["fidelity"] == "standin" and set(rig["effects"]) == {"cogging"}
+    assert rig["effects"]["cogging"]["per_rev"] == 8
+    assert rig["effects"]["cogging"]["amplitude_A"] == pytest.approx(0.02, rel=0.25)
+    page.get_by_role("tab", name="Experiment").click()
+    page.get_by_text("effects: cogging").first.wait_for(timeout=T)
+    print(f"diagnosis in the page: {elapsed:.1f} s")
     page.close()

@@ -1,5 +1,6 @@
 """The COCKPIT panel, built with viser: experiment control, gains, network, displays, live
-plots, the 3-D rig, TRACE captures, recordings and their viewer, parameter sets.
+plots, the 3-D rig, TRACE captures, recordings and their viewer, parameter sets, and the
+sim-to-real gap diagnosis of a recording (its own worker thread, one at a time).
 
 Threads: viser runs its own event loop thread and calls plain ``def`` callbacks on its
 thread pool. Callbacks never touch the simulation: they build the same pydantic commands
@@ -12,9 +13,15 @@ page shows in all; with a token set, a browser must enter it before it may chang
 
 from __future__ import annotations
 
+import dataclasses
 import hmac
+import html
 import io
 import logging
+import math
+import re
+import shutil
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -29,7 +36,7 @@ from core.errors import DataError, StribeckError
 from core.network.model import make_weights
 from core.recording.csv_io import write_csv
 from core.recording.mcap_io import csv_meta, read_recording
-from core.standin import parse_effect
+from core.standin import CATALOGUE, make_effect, parse_effect
 from core.standin.scenarios import load_scenario, scenario_names
 from server import commands as cm
 from server.capture import RECORDING_NAME
@@ -63,6 +70,29 @@ SLIDER_MAX = {
     ("nfl", "kv"): 2000.0,
 }
 """slider spans (the number fields beside them accept the full validated range)"""
+DIAGNOSE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,150}\.(mcap|csv)$")
+"""what the Diagnose tab lists from the recordings folder"""
+UPLOAD_MAX_BYTES = 50 * 1024 * 1024
+PLOT_POINTS = 4000
+"""the diagnosis plots are decimated to about this many points"""
+
+
+class _CancelledError(Exception):
+    """the panel stopped while a diagnosis ran"""
+
+
+def safe_upload_name(name: str) -> str:
+    """The name an uploaded CSV is saved under: no path separators, only [A-Za-z0-9._-]
+    (other characters dropped), a .csv suffix; a ValueError says why not."""
+    if not name or "/" in name or "\\" in name or "\0" in name:
+        raise ValueError(f"{name!r}: a file name without path separators is needed")
+    kept = re.sub(r"[^A-Za-z0-9._-]", "", name).lstrip("._-")
+    if not kept.lower().endswith(".csv") or len(kept) <= 4:
+        raise ValueError(f"{name!r}: only .csv files can be uploaded")
+    kept = kept[:-4][:140] + ".csv"  # room for a -N suffix
+    if not DIAGNOSE_NAME.match(kept):
+        raise ValueError(f"{name!r}: not a usable file name")
+    return kept
 
 
 class Panel:
@@ -80,6 +110,10 @@ class Panel:
         self._last_ident = None
         self._synced: dict = {}
         self._tick = 0
+        self._diag_lock = threading.Lock()
+        self._upload_lock = threading.Lock()
+        self._diag_doc: dict | None = None
+        self._diag_images: list = []
         self.scene = RigScene(self.server)
         self._build()
         self._thread = threading.Thread(target=self._sync, name="stribeck-panel-sync", daemon=True)
@@ -149,6 +183,9 @@ class Panel:
             self._build_recordings(gui)
         with tabs.add_tab("Sets"):
             self._build_sets(gui)
+        with tabs.add_tab("Diagnose"):
+            self._build_diagnose(gui)
+        self._refresh_recordings()
 
     def _build_experiment(self, gui) -> None:
         self.mode_buttons = gui.add_button_group("Mode", ("Identify", "Train", "Track"))
@@ -430,7 +467,6 @@ class Panel:
             scales=LIN,
         )
         self.viewer_rms = gui.add_markdown("")
-        self._refresh_recordings()
 
     def _recording_names(self) -> list[str]:
         if not self.recordings.is_dir():
@@ -440,12 +476,17 @@ class Panel:
             reverse=True,
         )
 
-    def _refresh_recordings(self) -> None:
+    def _refresh_recordings(self, select: str | None = None) -> None:
         names = self._recording_names() or ["(none)"]
         for dd in (self.rec_list, self.rec_other):
             keep = dd.value if dd.value in names else names[0]
             dd.options = tuple(names if dd is self.rec_list else ["(none)", *[n for n in names if n != "(none)"]])
             dd.value = keep if keep in dd.options else dd.options[0]
+        if hasattr(self, "diag_list"):
+            names = self._diagnose_names() or ["(none)"]
+            keep = select if select in names else (self.diag_list.value if self.diag_list.value in names else names[0])
+            self.diag_list.options = tuple(names)
+            self.diag_list.value = keep
 
     def _selected(self, client, name: str) -> Path | None:
         path = self.recordings / name
@@ -516,6 +557,306 @@ class Panel:
         self.viewer_rms.content = (
             "| recording | cycles | RMS per cycle [rps] |\n|---|---|---|\n" + "\n".join(rms) if rms else ""
         )
+
+    # --- diagnosis ---------------------------------------------------------------------
+    def _build_diagnose(self, gui) -> None:
+        gui.add_markdown(
+            "Where does the simulation depart from a recording, and which unmodelled effect explains it? "
+            "Recordings (.mcap, .csv) from the recordings folder, or an uploaded interchange CSV."
+        )
+        self.diag_list = gui.add_dropdown("Diagnose recording", ("(none)",), initial_value="(none)")
+        refresh = gui.add_button("Refresh recordings")
+        refresh.on_click(lambda e: self._refresh_recordings())
+        upload = gui.add_upload_button("Upload CSV", mime_type=".csv,text/csv", hint="at most 50 MB")
+        upload.on_upload(self._on_upload)
+        run = gui.add_button("Run diagnosis")
+        run.on_click(self._on_diagnose)
+        self.diag_bar = gui.add_progress_bar(0.0)
+        self.diag_status = gui.add_markdown("diagnosis: not run")
+        self.diag_summary = gui.add_markdown("")
+        self.diag_apply = gui.add_button("Apply found effect to the simulated rig", disabled=True)
+        self.diag_apply.on_click(self._on_apply_diagnosis)
+        self.diag_rank = gui.add_markdown("")
+        self.diag_where = gui.add_markdown("")
+        self.diag_missing = gui.add_markdown("")
+        z = np.zeros(2)
+        self.diag_residual = gui.add_uplot(
+            (z, z, z),
+            (
+                up.Series(label="t [s]"),
+                up.Series(label="u - u_nominal [A]", stroke="#d62728", width=1),
+                up.Series(label="u - u_with_effects [A]", stroke="#1f77b4", width=1),
+            ),
+            title="current residual (moving samples)",
+            aspect=1.8,
+            visible=False,
+            scales=LIN,
+        )
+        self.diag_loop = gui.add_uplot(
+            (z, z, z, z),
+            (
+                up.Series(label="t [s]"),
+                up.Series(label="recording [rps]", stroke="#333", width=1),
+                up.Series(label="sim nominal [rps]", stroke="#d62728", width=1),
+                up.Series(label="sim with effects [rps]", stroke="#1f77b4", width=1),
+            ),
+            title="closed loop: velocity",
+            aspect=1.8,
+            visible=False,
+            scales=LIN,
+        )
+        self.diag_figs = gui.add_folder("Report figures", visible=False, expand_by_default=False)
+
+    def _diagnose_names(self) -> list[str]:
+        if not self.recordings.is_dir():
+            return []
+        return sorted(
+            (p.name for p in self.recordings.iterdir() if DIAGNOSE_NAME.match(p.name) and not p.is_symlink()),
+            reverse=True,
+        )
+
+    def _notify(self, client, title: str, text: str, error: bool = True) -> None:
+        if client is not None:
+            client.add_notification(
+                title, text, color="red" if error else None, auto_close_seconds=6.0 if error else 4.0
+            )
+
+    def _on_upload(self, e) -> None:
+        """An uploaded CSV goes into the recordings folder under a safe name (never over an
+        existing file) if it reads as an interchange CSV, and is selected."""
+        if not self._allowed(e.client):
+            return
+        f = e.target.value
+        try:
+            name = safe_upload_name(f.name)
+            if len(f.content) > UPLOAD_MAX_BYTES:
+                raise ValueError(f"{f.name}: {len(f.content) / 1e6:.1f} MB, more than {UPLOAD_MAX_BYTES / 1e6:.0f} MB")
+            if not f.content:
+                raise ValueError(f"{f.name}: the file is empty")
+        except ValueError as exc:
+            self._notify(e.client, "Refused", str(exc))
+            return
+        from core.diagnosis.data import load
+
+        self.recordings.mkdir(parents=True, exist_ok=True)
+        tmp = self.recordings / f".upload-{threading.get_ident()}-{time.monotonic_ns()}.csv"
+        try:
+            tmp.write_bytes(f.content)
+            load(tmp)  # refuse what the diagnosis could not read
+            with self._upload_lock:
+                stem, path, k = name[:-4], self.recordings / name, 1
+                while path.exists() or path.is_symlink():
+                    path, k = self.recordings / f"{stem}-{k}.csv", k + 1
+                tmp.rename(path)
+        except (StribeckError, ValueError, UnicodeDecodeError, OSError) as exc:
+            tmp.unlink(missing_ok=True)
+            self._notify(e.client, "Refused", f"{f.name}: {exc}")
+            return
+        self._refresh_recordings(select=path.name)
+        self._notify(e.client, "Diagnose", f"uploaded as {path.name}", error=False)
+
+    def _diagnose_path(self, client) -> Path | None:
+        name = self.diag_list.value
+        path = self.recordings / name
+        if name == "(none)" or not DIAGNOSE_NAME.match(name) or path.is_symlink() or not path.is_file():
+            self._notify(client, "Diagnose", "choose a recording first (Refresh recordings)", error=False)
+            return None
+        return path
+
+    def _on_diagnose(self, e) -> None:
+        if not self._allowed(e.client):
+            return
+        path = self._diagnose_path(e.client)
+        if path is None:
+            return
+        if not self._diag_lock.acquire(blocking=False):
+            self._notify(e.client, "Diagnose", "a diagnosis is already running; wait for it to finish", error=False)
+            return
+        self._diag_doc = None
+        self.diag_apply.disabled = True
+        self.diag_bar.value = 0.0
+        self.diag_bar.animated = True
+        self.diag_status.content = f"diagnosis of **{path.name}**: starting"
+        threading.Thread(
+            target=self._diagnose_worker, args=(path, e.client), name="stribeck-panel-diagnose", daemon=True
+        ).start()
+
+    def _diagnose_worker(self, path: Path, client) -> None:
+        """Runs in its own thread (the lock is held): diagnose in a worker process, show."""
+        t0 = time.perf_counter()
+
+        def progress(fraction: float, text: str) -> None:
+            if self._stop.is_set():
+                raise _CancelledError
+            self.diag_bar.value = float(np.clip(100.0 * fraction, 0.0, 100.0))
+            self.diag_status.content = f"diagnosis of **{path.name}**: {text} ({time.perf_counter() - t0:.0f} s)"
+
+        try:
+            from core.diagnosis.worker import diagnose_file
+
+            # in a process of its own: in this one it would hold the interpreter lock for seconds
+            report = Path(tempfile.mkdtemp(prefix="stribeck-report-"))
+            doc = diagnose_file(path, progress=progress, cancelled=self._stop.is_set, report_dir=report)
+            series = doc.pop("_series", None) or {}
+            self._show_diagnosis(path.name, doc, series)
+        except _CancelledError:
+            return
+        except StribeckError as exc:
+            self.diag_status.content = f"diagnosis of **{path.name}** failed: {exc}"
+            self._notify(client, "Refused", f"{path.name}: {exc}")
+        except Exception as exc:  # a bug must not leave the lock held or the page silent
+            log.exception("diagnosis of %s", path)
+            self.diag_status.content = f"diagnosis of **{path.name}** failed: {type(exc).__name__}: {exc}"
+            self._notify(client, "Diagnose", f"{path.name}: {type(exc).__name__}: {exc}")
+        finally:
+            self.diag_bar.animated = False
+            self._diag_lock.release()
+
+    def _show_diagnosis(self, name: str, doc: dict, series: dict) -> None:
+        self._diag_doc = doc
+        self.diag_apply.disabled = not self._diag_effects()
+        g, cl = doc["gap"], doc.get("closed_loop")
+        top = doc.get("top_effect") or "none (the residual is noise)"
+        lines = [
+            f"top effect: {top}" + (f" - found: {', '.join(doc['found'])}" if doc.get("found") else ""),
+            "",
+            "| gap (MS of u - u_hat, held-out) [A^2] | |\n|---|---|",
+            f"| datasheet model | {_fmt(g.get('datasheet'))} |",
+            f"| re-identified (before) | {_fmt(g.get('before'))} |",
+            f"| with the found effect(s) (after) | {_fmt(g.get('after'))} |",
+            f"| unexplained (after / before) | {_fmt(g.get('unexplained'), '{:.3f}')} |",
+        ]
+        if cl:
+            lines.append(
+                f"| closed-loop velocity NRMSE | {_fmt(cl.get('nrmse_before'), '{:.3f}')} -> "
+                f"{_fmt(cl.get('nrmse_after'), '{:.3f}')} |"
+            )
+        else:
+            lines.append("| closed-loop velocity NRMSE | - (no protocol in the recording) |")
+        self.diag_summary.content = "\n".join(lines)
+        rows = [
+            f"| {_md(x['name'])} | {_md(x.get('channel'))} | {_fmt(x.get('score'), '{:.3f}')} | "
+            f"{_fmt(x.get('heldout_shrink'), '{:.3f}')} | {'**yes**' if x.get('significant') else 'no'} |"
+            for x in doc.get("effects", [])
+        ]
+        self.diag_rank.content = (
+            "**Ranking**\n\n| effect | channel | score | shrink | significant |\n|---|---|---|---|---|\n"
+            + "\n".join(rows)
+        )
+        where = [
+            f"| {_md(x.get('where'))} | {_md(x.get('kind'))} | {_fmt(x.get('share'), '{:.2f}')} | "
+            + "#" * max(0, min(10, round(10 * float(x.get("share") or 0.0))))
+            + " |"
+            for x in doc.get("locations", [])
+        ]
+        self.diag_where.content = (
+            "**Where the gap lies** (share of the re-identified model's residual)\n\n"
+            "| where | kind | share | |\n|---|---|---|---|\n" + "\n".join(where)
+            if where
+            else ""
+        )
+        missing = doc.get("not_excited") or []
+        self.diag_missing.content = (
+            "**Not revealed by this recording**\n\n"
+            + "\n".join(f"- {_md(x['name'])}: {_md(x['why'])}" for x in missing)
+            if missing
+            else "every catalogued effect is excited by this recording"
+        )
+        self._plot_diagnosis(series)
+        self.diag_status.content = f"diagnosis of **{name}**: drawing the report figures"
+        self._report_figures(doc, series)
+        self.diag_bar.value = 100.0
+        self.diag_status.content = (
+            f"diagnosis of **{name}**: done in {doc.get('elapsed_s') or 0.0:.1f} s - top effect: {top}"
+        )
+
+    def _plot_diagnosis(self, series: dict) -> None:
+        t, u = series.get("t"), series.get("u")
+        if t is None or u is None or series.get("u_nominal") is None:
+            self.diag_residual.visible = self.diag_loop.visible = False
+            return
+        moving = series.get("moving")
+        idx = np.arange(len(t)) if moving is None else np.flatnonzero(moving)
+        idx = idx[:: max(1, math.ceil(len(idx) / PLOT_POINTS))]  # standstill left out, as in the metric
+        after = series.get("u_after", series["u_nominal"])
+        self.diag_residual.data = (t[idx], u[idx] - series["u_nominal"][idx], u[idx] - after[idx])
+        self.diag_residual.visible = True
+        k = max(1, math.ceil(len(t) / PLOT_POINTS))
+        sims = series.get("omega_sim_before"), series.get("omega_sim_after")
+        if sims[0] is None or sims[1] is None or series.get("omega") is None:
+            self.diag_loop.visible = False
+            return
+        n = min(len(t), len(sims[0]), len(sims[1]))
+        self.diag_loop.data = tuple(np.asarray(a[:n:k], float) for a in (t, series["omega"], *sims))
+        self.diag_loop.visible = True
+
+    def _report_figures(self, doc: dict, series: dict) -> None:
+        """The report writer's PNG figures, when it is there and works (the plots above stand
+        in otherwise)."""
+        for h in self._diag_images:
+            h.remove()
+        self._diag_images = []
+        self.diag_figs.visible = False
+        try:
+            from matplotlib.image import imread
+
+            index = Path(doc["report"])  # written by the worker process
+            tmp = index.parent
+            try:
+                # in the report's order, with its captions; any PNG it wrote otherwise
+                found = re.findall(r'<img src="([A-Za-z0-9_.-]+\.png)" alt="([^"]*)"', index.read_text("utf-8"))
+                pngs = [(Path(tmp) / n, html.unescape(alt)) for n, alt in found if (Path(tmp) / n).is_file()]
+                pngs = pngs or [(q, q.stem) for q in sorted(Path(tmp).rglob("*.png"))]
+                images = [(label, imread(q)) for q, label in pngs[:8]]
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+        except Exception as exc:  # not written yet, or failing: the uPlot figures stand
+            log.info("report figures unavailable: %s", exc)
+            return
+        with self.diag_figs:
+            for label, img in images:
+                if img.dtype != np.uint8:
+                    img = (np.clip(img, 0.0, 1.0) * 255).astype(np.uint8)
+                img = img[..., :3] if img.ndim == 3 else np.stack([img] * 3, axis=-1)
+                self._diag_images.append(self.server.gui.add_image(img, label=label, format="png"))
+        self.diag_figs.visible = bool(self._diag_images)
+
+    def _diag_effects(self) -> dict[str, dict]:
+        """The found effects in the catalogue's parameter names: the closed-loop check's when
+        it has them, else the fitted parameters the effect has (clipped to its limits)."""
+        doc = self._diag_doc
+        if not doc or not doc.get("found"):
+            return {}
+        cl = (doc.get("closed_loop") or {}).get("effects") or {}
+        if cl:
+            return {n: dict(p) for n, p in cl.items()}
+        out = {}
+        fitted = {x["name"]: x.get("params") or {} for x in doc.get("effects", [])}
+        for name in doc["found"]:
+            cls = CATALOGUE.get(name)
+            if cls is None:
+                continue
+            names = {f.name for f in dataclasses.fields(cls)}
+            kw = {}
+            for k, v in fitted.get(name, {}).items():
+                if k not in names or v is None:
+                    continue
+                if isinstance(v, float) and k in cls.LIMITS:
+                    v = float(np.clip(v, *cls.LIMITS[k]))
+                kw[k] = v
+            try:
+                out[name] = make_effect(name, **kw).params()
+            except (StribeckError, TypeError, ValueError):
+                continue
+        return out
+
+    def _on_apply_diagnosis(self, e) -> None:
+        effects = self._diag_effects()
+        if not effects:
+            self._notify(e.client, "Refused", "no effect found to apply: run a diagnosis first")
+            return
+        if self._patch(e.client, rig={"fidelity": "standin", "effects": effects}) is not None:
+            self._notify(e.client, "Diagnose", "rig: stand-in with " + ", ".join(effects), error=False)
 
     def _build_sets(self, gui) -> None:
         self.set_list = gui.add_dropdown(
@@ -710,6 +1051,15 @@ class Panel:
             for a, b, c, d in rows
         )
         return f"<table style='width:100%;font-size:12px;border-collapse:collapse'>{cells}</table>"
+
+
+def _fmt(v, fmt: str = "{:.3g}") -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+def _md(v) -> str:
+    """a value for a markdown table cell"""
+    return "-" if v is None else str(v).replace("|", "\\|")
 
 
 def _plot(gui, title: str, labels: list[str], colors: list[str], aspect: float):

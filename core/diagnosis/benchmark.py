@@ -1,0 +1,135 @@
+"""``stribeck gap-benchmark``: the diagnosis on recordings whose effect it is not told.
+
+Stand-in gap probes (and some plain tracking runs) for the null case, for each catalogue
+effect alone at random magnitudes within the datasheet's ranges, and for a few pairs, each
+with logger noise and a unit spread drawn from its seed. The diagnosis sees only the
+recording (metadata: source and protocol). The diagnosis' thresholds were set on seed
+TUNING_SEED; report on other seeds.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from core.diagnosis.pipeline import diagnose
+from core.recording.record import record
+from core.standin.effects import CATALOGUE
+from core.standin.scenarios import build_standin
+
+TUNING_SEED = 1000
+TARGETS = {
+    "top1_accuracy": 0.95,
+    "null_false_positive_rate": 0.0,
+    "median_heldout_shrink": 0.80,
+    "pair_top2_rate": 0.80,
+}
+PAIRS = (
+    ("cogging", "payload"),
+    ("position_friction", "current_lag"),
+    ("direction_asymmetry", "string_compliance"),
+    ("thermal_drift", "cogging"),
+    ("dynamic_friction", "time_delay"),
+    ("velocity_sensing", "position_friction"),
+)
+TRACKING_EFFECTS = ("cogging", "position_friction", "payload", "dynamic_friction", "current_lag", "thermal_drift")
+"""effects recorded under the tracking protocol too (the PID with the simulation gains; with
+the two-mass effects, velocity sensing or a delay it chatters at the loop's Nyquist rate)"""
+
+
+def plan(seed: int, cases: int) -> list[dict]:
+    """The cases: ``cases`` draws of each effect, ``cases`` nulls, the pairs and the tracking runs."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(cases):
+        out.append({"kind": "null", "protocol": "gap-probe", "effects": [], "seed": int(rng.integers(2**31))})
+        for name, cls in CATALOGUE.items():
+            out.append({"kind": "single", "protocol": "gap-probe", "effects": [cls.draw(rng)], "truth": name,
+                        "seed": int(rng.integers(2**31))})  # fmt: skip
+    for a, b in PAIRS[: max(1, cases * 2)]:
+        pair = [CATALOGUE[a].draw(rng), CATALOGUE[b].draw(rng)]
+        out.append({"kind": "pair", "protocol": "gap-probe", "effects": pair, "seed": int(rng.integers(2**31))})
+    out.append({"kind": "null", "protocol": "tracking", "effects": [], "seed": int(rng.integers(2**31))})
+    for name in TRACKING_EFFECTS[: max(2, cases * 2)]:
+        out.append({"kind": "single", "protocol": "tracking", "effects": [CATALOGUE[name].draw(rng)], "truth": name,
+                    "seed": int(rng.integers(2**31))})  # fmt: skip
+    return out
+
+
+def run_case(case: dict) -> dict:
+    sd = build_standin(None, tuple(case["effects"]), seed=case["seed"])
+    tr = record(case["protocol"], sd, seed=case["seed"])  # no labels: the diagnosis is not told
+    t0 = time.perf_counter()
+    doc = diagnose(tr, closed_loop=False)
+    elapsed = time.perf_counter() - t0
+    by_name = {e["name"]: e for e in doc["effects"]}
+    truth = [e.name for e in case["effects"]]
+    return {
+        "kind": case["kind"],
+        "protocol": case["protocol"],
+        "truth": truth,
+        "params": {e.name: e.params() for e in case["effects"]},
+        "seed": case["seed"],
+        "top_effect": doc["top_effect"],
+        "found": doc["found"],
+        "heldout_shrink": {n: by_name[n]["heldout_shrink"] for n in truth if n in by_name},
+        "unexplained": doc["gap"]["unexplained"],
+        "elapsed_s": elapsed,
+    }
+
+
+def summarize(results: list[dict]) -> dict:
+    singles = [r for r in results if r["kind"] == "single"]
+    nulls = [r for r in results if r["kind"] == "null"]
+    pairs = [r for r in results if r["kind"] == "pair"]
+    labels = ["none", *CATALOGUE]
+    confusion = {t: {p: 0 for p in labels} for t in labels}
+    for r in singles + nulls:
+        t = r["truth"][0] if r["truth"] else "none"
+        confusion[t][r["top_effect"] or "none"] += 1
+    shrinks = [r["heldout_shrink"].get(r["truth"][0]) for r in singles]
+    shrinks = [s for s in shrinks if s is not None]
+    return {
+        "top1_accuracy": float(np.mean([r["top_effect"] == r["truth"][0] for r in singles])) if singles else None,
+        "null_false_positive_rate": float(np.mean([r["top_effect"] is not None for r in nulls])) if nulls else None,
+        "median_heldout_shrink": float(np.median(shrinks)) if shrinks else None,
+        "pair_top2_rate": float(np.mean([set(r["truth"]) <= set(r["found"][:2]) for r in pairs])) if pairs else None,
+        "confusion": confusion,
+        "median_elapsed_s": float(np.median([r["elapsed_s"] for r in results])),
+        "targets": TARGETS,
+    }
+
+
+def gap_benchmark(seed: int = 1, cases: int = 2, progress: bool = True) -> dict:
+    todo = plan(seed, cases)
+    results = []
+    for case in tqdm(todo, desc="gap-benchmark", unit="case", disable=not progress):
+        results.append(run_case(case))
+    out = summarize(results)
+    out["seed"], out["tuning_seed"], out["cases"] = seed, TUNING_SEED, results
+    return out
+
+
+def format_benchmark(d: dict) -> str:
+    labels = list(d["confusion"])
+    short = {n: n[:6] for n in labels}
+    lines = [
+        f"gap-benchmark, seed {d['seed']} (thresholds set on seed {d['tuning_seed']}), {len(d['cases'])} cases:",
+        f"  top-1 accuracy, single effects   {d['top1_accuracy']:.3f}   (target >= 0.95)",
+        f"  false positives on null cases    {d['null_false_positive_rate']:.3f}   (target 0)",
+        f"  median held-out shrink           {d['median_heldout_shrink']:.3f}   (target >= 0.80)",
+        f"  pairs with both in the top two   {d['pair_top2_rate']:.3f}   (target >= 0.80)",
+        f"  median diagnosis time            {d['median_elapsed_s']:.1f} s",
+        "confusion (rows: the effect recorded, columns: the top effect found):",
+        " " * 20 + " ".join(f"{short[p]:>6s}" for p in labels),
+    ]
+    for t in labels:
+        row = d["confusion"][t]
+        if sum(row.values()):
+            lines.append(f"{t:20s}" + " ".join(f"{row[p]:6d}" for p in labels))
+    wrong = [c for c in d["cases"] if c["kind"] == "single" and c["top_effect"] != c["truth"][0]]
+    for c in wrong[:10]:
+        lines.append(f"  missed: {c['truth'][0]} {c['params']} ({c['protocol']}) -> {c['top_effect']}")
+    return "\n".join(lines)

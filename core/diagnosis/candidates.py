@@ -1,0 +1,508 @@
+"""Step 4: the candidate effects, each fitted on the fitting part of a recording and scored on
+the part the fit never saw.
+
+Every candidate reads the channel where its physics shows first (its ``channel``):
+
+* ``u``: the current residual u - u_hat of the inverse dynamics (friction shapes, cogging,
+  inertia, drift, bristles);
+* ``i``: the measured current against the command (amplifier lag, command delay);
+* ``x``: the carriage against the motor, delta = theta - x/travel (string, backlash);
+* ``theta``: the measured velocity against the angle's derivative (encoder velocity).
+
+and also gives a corrected prediction of u, so that every candidate is scored on the same
+gap metric (``heldout_shrink``). Nonlinear parameters (harmonic number, wavelength, time
+constants, bristle stiffness) are scanned on a grid and the linear ones solved for the whole
+grid at once by batched least squares in torch (CPU here; ``device`` takes a GPU).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from numba import njit
+
+from core.diagnosis.data import TRAVEL_M_PER_REV, Recording, ms
+from core.diagnosis.nominal import J_PRIME, NominalFit, friction_columns
+from core.params import NOMINAL_RIG
+
+J_MOTOR = NOMINAL_RIG.J_rotor_kgm2 * 2 * math.pi / NOMINAL_RIG.k_t_Nm_per_A
+J_CARRIAGE = NOMINAL_RIG.J_carriage_kgm2 * 2 * math.pi / NOMINAL_RIG.k_t_Nm_per_A
+
+
+@dataclass
+class Channel:
+    """One channel's data: target ``y`` and the samples where it is scored."""
+
+    name: str
+    y: np.ndarray
+    sel: np.ndarray
+
+
+@dataclass
+class Fitted:
+    """A candidate fitted on the fitting part."""
+
+    name: str
+    channel: str
+    params: dict
+    n_params: int
+    channel_before: float
+    """held-out MS of the channel without the effect [unit^2]"""
+    channel_after: float
+    u_hat: np.ndarray
+    """the corrected prediction of u [A]"""
+    extra: dict = field(default_factory=dict)
+
+
+def batched_lstsq(X: np.ndarray, y: np.ndarray, fit: np.ndarray, device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+    """Least squares for a batch of designs X (B x N x p) against y (N), fitted on the rows
+    ``fit``: returns (coefficients B x p, predictions B x N)."""
+    Xt = torch.as_tensor(X, dtype=torch.float64, device=device)
+    yt = torch.as_tensor(y, dtype=torch.float64, device=device)
+    f = torch.as_tensor(fit, device=device)
+    Xf = Xt[:, f, :]
+    # column scaling keeps the normal equations well conditioned
+    scale = Xf.abs().amax(dim=1, keepdim=True).clamp_min(1e-30)
+    A = Xf / scale
+    sol = torch.linalg.lstsq(A, yt[f].expand(Xt.shape[0], -1).unsqueeze(-1), driver="gelsd").solution
+    coef = sol.squeeze(-1) / scale.squeeze(1)
+    pred = torch.einsum("bnp,bp->bn", Xt, coef)
+    return coef.cpu().numpy(), pred.cpu().numpy()
+
+
+def _heldout_ms(r: np.ndarray, sel: np.ndarray) -> float:
+    return ms(r[sel])
+
+
+def _scan(X: np.ndarray, ch: Channel, rec: Recording, device: str) -> tuple[int, np.ndarray, np.ndarray]:
+    """Best grid point by MS on the fitting part: (index, coefficients, prediction)."""
+    coef, pred = batched_lstsq(X, ch.y, rec.fit & ch.sel, device)
+    fit_ms = np.mean((pred[:, rec.fit & ch.sel] - ch.y[rec.fit & ch.sel]) ** 2, axis=1)
+    k = int(np.argmin(fit_ms))
+    return k, coef[k], pred[k]
+
+
+# --- the u channel ------------------------------------------------------------------------------
+def u_channel(rec: Recording) -> Channel:
+    return Channel("u", rec.u - J_PRIME * rec.domega, rec.moving)
+
+
+def base_design(rec: Recording, nom: NominalFit, omega=None) -> np.ndarray:
+    """The nominal friction regressors, and those of an effect already found."""
+    B = friction_columns(rec.omega if omega is None else omega, nom.omega_s_rps)
+    return B if rec.known is None else np.column_stack([B, rec.known])
+
+
+def _levels(omega: np.ndarray, nom: NominalFit) -> np.ndarray:
+    """|Coulomb + Stribeck| part of the fitted curve at omega, signed [A]."""
+    return np.sign(omega) * (nom.F_C_A + (nom.F_S_A - nom.F_C_A) * np.exp(-((omega / nom.omega_s_rps) ** 2)))
+
+
+def _u_fitted(name, rec, nom, extra_cols, params_of, n_params, device, base=None, y=None) -> Fitted:
+    """A u-channel candidate whose extra regressors form a grid (B x N x q)."""
+    ch = u_channel(rec) if y is None else Channel("u", y, rec.moving)
+    B0 = base_design(rec, nom) if base is None else base
+    X = np.concatenate([np.broadcast_to(B0, (extra_cols.shape[0], *B0.shape)), extra_cols], axis=2)
+    k, coef, pred = _scan(X, ch, rec, device)
+    held = ~rec.fit & ch.sel
+    u_hat = rec.u - (ch.y - pred)
+    base_pred = batched_lstsq(B0[None], ch.y, rec.fit & ch.sel, device)[1][0]
+    q = extra_cols.shape[2]
+    correction = extra_cols[k] @ coef[-q:] if name != "dynamic_friction" else None
+    return Fitted(
+        name,
+        "u",
+        params_of(k, coef),
+        n_params,
+        _heldout_ms(ch.y - base_pred, held),
+        _heldout_ms(ch.y - pred, held),
+        u_hat,
+        {"grid_index": k, "correction": correction, "columns": extra_cols[k]},
+    )
+
+
+def cand_payload(rec, nom, device="cpu"):
+    extra = rec.domega[None, :, None]
+
+    def params(k, c):
+        J = J_PRIME + c[-1]
+        factor = 1.0 + (J - J_PRIME) / J_CARRIAGE
+        return {"mass_factor": float(factor), "J_prime_A_per_rps2": float(J)}
+
+    return _u_fitted("payload", rec, nom, extra, params, 1, device)
+
+
+def cand_direction_asymmetry(rec, nom, device="cpu"):
+    w = rec.omega
+    pos = (w > 0).astype(float)
+    s = np.exp(-((w / nom.omega_s_rps) ** 2))
+    extra = np.column_stack([pos * s, pos * w])[None]  # Coulomb asymmetry is the offset's column
+
+    def params(k, c):
+        (st, co, fv, off), (d_st, d_fv) = c[:4], c[-2:]
+        up = np.array([co + off + st + d_st, fv + d_fv])  # F_S+, F_v+
+        down = np.array([co - off + st, fv])  # F_S-, F_v-
+        fc_up, fc_down = co + off, co - off
+        ratio = float(np.mean([fc_up / fc_down, up[0] / down[0], up[1] / down[1]]) - 1.0)
+        return {
+            "ratio": abs(ratio) if ratio >= 0 else abs(1.0 / (1.0 + ratio) - 1.0),
+            "direction": 1 if ratio >= 0 else -1,
+            "F_C_plus_A": float(fc_up),
+            "F_C_minus_A": float(fc_down),
+            "F_v_plus_A_per_rps": float(up[1]),
+            "F_v_minus_A_per_rps": float(down[1]),
+        }
+
+    f = _u_fitted("direction_asymmetry", rec, nom, extra, params, 2, device)
+    # On a horizontal drive with a torque-mode amplifier, the nominal fit's offset is a
+    # difference between the directions' Coulomb levels: this channel's "before" is the
+    # symmetric curve without it.
+    ch = u_channel(rec)
+    sym = base_design(rec, nom)
+    sym = np.delete(sym, 3, axis=1)
+    pred = batched_lstsq(sym[None], ch.y, rec.fit & ch.sel, device)[1][0]
+    f.channel_before = _heldout_ms(ch.y - pred, ~rec.fit & ch.sel)
+    return f
+
+
+def _x_of(rec: Recording) -> np.ndarray:
+    return rec.x if rec.x is not None else rec.theta * TRAVEL_M_PER_REV
+
+
+def cand_position_friction(rec, nom, device="cpu"):
+    if rec.x is None and rec.theta is None:
+        return None
+    x = _x_of(rec)
+    lev = _levels(rec.omega, nom)
+    waves = np.geomspace(0.04, 0.25, 28)
+    grid = [np.column_stack([lev * np.sin(2 * np.pi * x / lam), lev * np.cos(2 * np.pi * x / lam)]) for lam in waves]
+    lo, hi = np.percentile(x, [1, 99])
+    centers = np.linspace(lo, hi, 24)
+    widths = np.array([0.01, 0.015, 0.02, 0.025, 0.035])
+    bumps = []
+    for c in centers:
+        for wd in widths:
+            d = x - c
+            b = np.where(np.abs(d) < wd / 2, 0.5 * (1 + np.cos(2 * np.pi * d / wd)), 0.0)
+            bumps.append(np.column_stack([lev * b, np.zeros_like(b)]))
+    extra = np.stack(grid + bumps)
+    n_sine = len(grid)
+
+    def params(k, c):
+        if k < n_sine:
+            a, b = c[-2], c[-1]
+            return {
+                "shape": "sine",
+                "amplitude": float(math.hypot(a, b)),
+                "wavelength_m": float(waves[k]),
+                "phase_rad": float(math.atan2(b, a) % (2 * math.pi)),
+            }
+        j = k - n_sine
+        return {
+            "shape": "bump",
+            "amplitude": float(c[-2]),
+            "center_m": float(centers[j // len(widths)]),
+            "width_m": float(widths[j % len(widths)]),
+        }
+
+    return _u_fitted("position_friction", rec, nom, extra, params, 4, device)
+
+
+def cand_cogging(rec, nom, device="cpu"):
+    if rec.theta is None:
+        return None
+    ns = np.arange(1, 41)
+    ph = 2 * np.pi * ns[:, None] * rec.theta[None, :]
+    extra = np.stack([np.sin(ph), np.cos(ph)], axis=2)
+
+    def params(k, c):
+        a, b = c[-2], c[-1]  # u ~ a sin + b cos = A sin(2 pi n theta + phase)
+        return {"amplitude_A": float(math.hypot(a, b)), "per_rev": int(ns[k]), "phase_rad": float(math.atan2(b, a))}
+
+    return _u_fitted("cogging", rec, nom, extra, params, 3, device)
+
+
+def cand_thermal_drift(rec, nom, device="cpu"):
+    tt = (rec.t - rec.t[0]) / 60.0
+    extra = (rec.omega * tt)[None, :, None]
+
+    def params(k, c):
+        fv, slope = c[2], c[-1]  # F_v(t) = fv + slope * t/60
+        fall = float(-slope / fv) if fv > 0 else float("nan")
+        return {"fall_per_min": fall, "F_v0_A_per_rps": float(fv)}
+
+    return _u_fitted("thermal_drift", rec, nom, extra, params, 1, device)
+
+
+@njit(cache=True)
+def _lugre_along(omega, dt, sigma0, f_s, f_c, w_s):
+    """Bristle friction sigma0*z along a measured velocity (the static levels of the fit) [A]."""
+    n = omega.shape[0]
+    out = np.empty(n)
+    z = 0.0
+    for k in range(n):
+        w = omega[k]
+        g = f_c + (f_s - f_c) * math.exp(-((w / w_s) ** 2))
+        a = sigma0 * abs(w) / g
+        if a * dt < 1e-12:
+            z = z + dt * w
+        else:
+            zs = g / sigma0 if w > 0 else -g / sigma0
+            z = zs + (z - zs) * math.exp(-a * dt)
+        out[k] = sigma0 * z
+    return out
+
+
+def cand_dynamic_friction(rec, nom, device="cpu"):
+    sigmas = np.geomspace(5.0, 400.0, 20)
+    fs, fc, ws = max(nom.F_S_A, 1e-4), max(nom.F_C_A, 1e-4), nom.omega_s_rps
+    lug = np.stack([_lugre_along(rec.omega, rec.dt_s, s, fs, fc, ws) for s in sigmas])
+    # the bristle force replaces the static Coulomb + Stribeck part: regress on it, viscous, offset
+    extra = np.stack([np.column_stack([lg, rec.omega, np.ones_like(lg)]) for lg in lug])
+    B0 = np.zeros((rec.n, 0)) if rec.known is None else rec.known
+
+    def params(k, c):
+        return {"sigma0_A_per_rev": float(sigmas[k]), "level_scale": float(c[-3])}
+
+    f = _u_fitted("dynamic_friction", rec, nom, extra, params, 2, device, base=B0)
+    # "before" is the static model, fitted the same way
+    ch = u_channel(rec)
+    base_pred = batched_lstsq(base_design(rec, nom)[None], ch.y, rec.fit & ch.sel, device)[1][0]
+    f.channel_before = _heldout_ms(ch.y - base_pred, ~rec.fit & ch.sel)
+    return f
+
+
+# --- the i channel: amplifier lag and command delay ------------------------------------------------
+@njit(cache=True)
+def _lowpass_nb(u, a):
+    out = np.empty_like(u)
+    y = u[0]
+    for k in range(u.shape[0]):
+        y = y + a * (u[k] - y)
+        out[k] = y
+    return out
+
+
+def _lowpass(u: np.ndarray, a: float) -> np.ndarray:
+    return _lowpass_nb(u, a)
+
+
+def _shift(u: np.ndarray, T_s: float, dt: float) -> np.ndarray:
+    """u delayed by T_s [s] >= 0 (linear interpolation between samples)."""
+    k = T_s / dt
+    n0 = math.floor(k)
+    frac = k - n0
+    a = np.concatenate([np.full(n0, u[0]), u[: len(u) - n0]]) if n0 else u
+    b = np.concatenate([np.full(n0 + 1, u[0]), u[: len(u) - n0 - 1]])
+    return (1 - frac) * a + frac * b
+
+
+def _transfer(u: np.ndarray, y: np.ndarray, mask: np.ndarray, fs: float, nper: int = 256):
+    """Welch estimate of Y/U over the segments of ``mask``: (f [Hz], H, coherence)."""
+    from scipy import signal
+
+    idx = np.flatnonzero(mask)
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    Puy = Puu = Pyy = 0.0
+    for r in runs:
+        if len(r) < nper:
+            continue
+        f, a = signal.csd(u[r], y[r], fs=fs, nperseg=nper)
+        _, b = signal.welch(u[r], fs=fs, nperseg=nper)
+        _, c = signal.welch(y[r], fs=fs, nperseg=nper)
+        Puy, Puu, Pyy = Puy + a, Puu + b, Pyy + c
+    H = Puy / np.maximum(Puu, 1e-300)
+    coh = np.abs(Puy) ** 2 / np.maximum(Puu * Pyy, 1e-300)
+    return f, H, coh
+
+
+def _i_candidate(name, rec, nom, grid, model, param_of, u_model, i_of_u):
+    """Fit a transfer ``model(f, g)`` from command to measured current in the frequency
+    domain (fit segments), score it on the held-out segments' transfer (coherence-weighted
+    squared error; "before" is the ideal amplifier, H = 1)."""
+    if rec.i is None:
+        return None
+    fs = rec.rate_hz
+    f, Hf, cf = _transfer(rec.u, rec.i, rec.fit, fs)
+    _, Hh, ch = _transfer(rec.u, rec.i, ~rec.fit, fs)
+    band = (f > 2.0) & (f < 0.45 * fs)
+    wf, wh = cf[band], ch[band]
+    errs = [np.sum(wf * np.abs(Hf[band] - model(f[band], g)) ** 2) for g in grid]
+    k = int(np.argmin(errs))
+    g = float(grid[k])
+    before = float(np.sum(wh * np.abs(Hh[band] - 1.0) ** 2) / np.sum(wh))
+    after = float(np.sum(wh * np.abs(Hh[band] - model(f[band], g)) ** 2) / np.sum(wh))
+    return Fitted(name, "i", param_of(g), 1, before, after, u_model(g), {"T_s": g, "correction": rec.u - i_of_u(g)})
+
+
+def _u_hat_amplifier(rec, nom, i_of_u: np.ndarray) -> np.ndarray:
+    """u_hat with an amplifier model A between command and current: the inverse dynamics
+    predicts the current, so u_hat = i_hat + (u - A(u)); u - u_hat = A(u) - i_hat."""
+    return nom.predict(rec.omega, rec.domega) + (rec.u - i_of_u)
+
+
+LAG_MIN_S = 5e-4
+"""A first-order lag shorter than this is, at 1 kHz, a phase shift without a measurable loss of
+gain, i.e. a delay: lags are scanned from here, delays up to 1.5 ms."""
+
+
+def cand_current_lag(rec, nom, device="cpu"):
+    taus = np.geomspace(LAG_MIN_S, 1e-2, 50)
+    return _i_candidate(
+        "current_lag",
+        rec,
+        nom,
+        taus,
+        lambda f, tau: 1.0 / (1.0 + 2j * np.pi * f * tau),
+        lambda T: {"tau_ms": T * 1e3},
+        lambda T: _u_hat_amplifier(rec, nom, _lowpass(rec.u, 1 - math.exp(-rec.dt_s / T))),
+        lambda T: _lowpass(rec.u, 1 - math.exp(-rec.dt_s / T)),
+    )
+
+
+def cand_time_delay(rec, nom, device="cpu"):
+    Ts = np.linspace(1e-5, 1.5e-3, 150)
+    return _i_candidate(
+        "time_delay",
+        rec,
+        nom,
+        Ts,
+        lambda f, T: np.exp(-2j * np.pi * f * T),
+        lambda T: {"samples": round(T / NOMINAL_RIG.dt_s), "delay_ms": T * 1e3},
+        lambda T: _u_hat_amplifier(rec, nom, _shift(rec.u, T, rec.dt_s)),
+        lambda T: _shift(rec.u, T, rec.dt_s),
+    )
+
+
+# --- the theta channel: the velocity the controller saw -------------------------------------------
+def _dtheta(rec) -> np.ndarray:
+    return np.gradient(rec.theta, rec.t)
+
+
+def cand_velocity_sensing(rec, nom, device="cpu"):
+    if rec.theta is None:
+        return None
+    wt = _dtheta(rec)
+    taus = np.concatenate([[0.0], np.geomspace(1e-4, 5e-3, 30)])
+    preds = np.stack([wt if tau == 0 else _lowpass(wt, 1 - math.exp(-rec.dt_s / tau)) for tau in taus])
+    fit_ms = np.mean((preds[:, rec.fit] - rec.omega[rec.fit]) ** 2, axis=1)
+    k = int(np.argmin(fit_ms))
+    held = ~rec.fit
+    before = _heldout_ms(rec.omega - wt, held)
+    after = _heldout_ms(rec.omega - preds[k], held)
+    # the u model: the inverse dynamics on the angle's motion instead of the reported velocity
+    w_true = _smooth(wt, 5)
+    dw_true = np.gradient(w_true, rec.t)
+    ch = Channel("u", rec.u - J_PRIME * dw_true, np.abs(w_true) >= 0.02)
+    X = friction_columns(w_true, nom.omega_s_rps)[None]
+    _, pred = batched_lstsq(X, ch.y, rec.fit & ch.sel, device)
+    u_hat = J_PRIME * dw_true + pred[0]
+    tau = float(taus[k])
+    return Fitted(
+        "velocity_sensing",
+        "theta",
+        {"filter_ms": max(0.0, tau * 1e3 - 0.5), "lag_ms": tau * 1e3},
+        1,
+        before,
+        after,
+        u_hat,
+        {"omega_from_theta": w_true},
+    )
+
+
+def _smooth(v: np.ndarray, n: int) -> np.ndarray:
+    k = np.ones(n) / n
+    return np.convolve(np.pad(v, (n // 2, n - 1 - n // 2), mode="edge"), k, mode="valid")
+
+
+# --- the x channel: the string and the gear ----------------------------------------------------------
+def _stretch(rec) -> np.ndarray:
+    """delta = theta - x/travel [rev]: how far the motor is ahead of the carriage."""
+    return rec.theta - rec.x / TRAVEL_M_PER_REV
+
+
+@njit(cache=True)
+def _play(theta, half_gap):
+    """The carriage behind a gear with play: it moves only when the motor pushes it [rev]."""
+    out = np.empty_like(theta)
+    c = theta[0]
+    for k in range(theta.shape[0]):
+        if theta[k] - c > half_gap:
+            c = theta[k] - half_gap
+        elif c - theta[k] > half_gap:
+            c = theta[k] + half_gap
+        out[k] = c
+    return out
+
+
+def cand_string_compliance(rec, nom, device="cpu"):
+    """delta = T/k - (c/k^2) dT/dt with T the torque the string passes, i - J_m*d(omega)/dt; the
+    u model: the motor's own equation, u = J_m*d(omega)/dt + k*delta + c*d(delta)/dt on the
+    measured (smoothed) stretch."""
+    if rec.theta is None or rec.x is None:
+        return None
+    delta = _stretch(rec)
+    cur = rec.i if rec.i is not None else rec.u
+    T_m = cur - J_MOTOR * rec.domega
+    X = np.column_stack([T_m, np.gradient(T_m, rec.t) * 1e-3, np.ones(rec.n)])[None]
+    _, pred = batched_lstsq(X, delta, rec.fit, device)
+    held = ~rec.fit
+    before = _heldout_ms(delta - np.mean(delta[rec.fit]), held)
+    after = _heldout_ms(delta - pred[0], held)
+    d_s = _smooth(delta, 5)
+    y = rec.u - J_MOTOR * rec.domega
+    Xu = np.column_stack([d_s, np.gradient(d_s, rec.t), np.ones(rec.n)])[None]
+    cu, pu = batched_lstsq(Xu, y, rec.fit & rec.moving, device)
+    k_, c_ = float(cu[0][0]), float(cu[0][1])
+    mu = J_MOTOR * J_CARRIAGE / (J_MOTOR + J_CARRIAGE)
+    f_r = math.sqrt(k_ / mu) / (2 * math.pi) if k_ > 0 else float("nan")
+    zeta = c_ / (2 * mu * 2 * math.pi * f_r) if k_ > 0 else float("nan")
+    params = {"resonance_Hz": f_r, "damping_ratio": zeta, "stiffness_A_per_rev": k_}
+    return Fitted("string_compliance", "x", params, 2, before, after, J_MOTOR * rec.domega + pu[0])
+
+
+def cand_backlash(rec, nom, device="cpu"):
+    """delta = theta - play(theta, gap) + a*T (the contact's own compliance); the u model:
+    the motor alone inside the gap, motor and carriage (and friction) in contact."""
+    if rec.theta is None or rec.x is None:
+        return None
+    delta = _stretch(rec)
+    cur = rec.i if rec.i is not None else rec.u
+    T_m = cur - J_MOTOR * rec.domega
+    gaps = np.concatenate([[0.0], np.geomspace(1e-3, 0.1, 40)])
+    plays = [rec.theta - _play(rec.theta, 0.5 * g) for g in gaps]
+    X = np.stack([np.column_stack([p, T_m, np.ones(rec.n)]) for p in plays])
+    ch = Channel("x", delta, np.ones(rec.n, dtype=bool))
+    k, coef, pred = _scan(X, ch, rec, device)
+    held = ~rec.fit
+    before = _heldout_ms(delta - np.mean(delta[rec.fit]), held)
+    after = _heldout_ms(delta - pred, held)
+    gap = float(gaps[k])
+    contact = np.abs(plays[k]) >= 0.5 * gap * 0.999 if gap > 0 else np.ones(rec.n, dtype=bool)
+    y = rec.u - J_MOTOR * rec.domega
+    Xu = np.column_stack(
+        [contact * J_CARRIAGE * rec.domega, contact[:, None] * friction_columns(rec.omega, nom.omega_s_rps)]
+    )
+    _, pu = batched_lstsq(Xu[None], y, rec.fit & rec.moving, device)
+    params = {"gap_rev": gap, "contact_compliance_rev_per_A": float(coef[1])}
+    return Fitted(
+        "backlash", "x", params, 3, before, after, J_MOTOR * rec.domega + pu[0], {"in_gap": float(np.mean(~contact))}
+    )
+
+
+CANDIDATES = {
+    "dynamic_friction": cand_dynamic_friction,
+    "position_friction": cand_position_friction,
+    "direction_asymmetry": cand_direction_asymmetry,
+    "cogging": cand_cogging,
+    "string_compliance": cand_string_compliance,
+    "backlash": cand_backlash,
+    "current_lag": cand_current_lag,
+    "velocity_sensing": cand_velocity_sensing,
+    "time_delay": cand_time_delay,
+    "thermal_drift": cand_thermal_drift,
+    "payload": cand_payload,
+}

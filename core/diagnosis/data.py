@@ -1,0 +1,151 @@
+"""A recording as the diagnosis reads it: loaded (interchange CSV or MCAP), checked, brought
+to 1 kHz by interval means, with the derived signals every step uses.
+
+Everything here is pure apart from :func:`load`, which reads a file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from core.errors import DataError
+from core.params import NOMINAL_RIG
+from core.trace import Trace
+
+REQUIRED = ("t", "u", "omega")
+OPTIONAL = ("theta", "x", "i", "omega_ref")
+WORK_RATE_HZ = 1000.0
+"""the diagnosis works at 1 kHz: recordings at a multiple of it are averaged down"""
+MIN_DURATION_S = 5.0
+STANDSTILL_RPS = 0.02
+"""|omega| below this is standstill: 4 sigma of the logger's velocity noise; the sign of
+friction is unknown there, so those samples are left out of the current metric (and counted)"""
+SEGMENT_S = 1.0
+"""fit / held-out parts alternate in segments of this length [s]"""
+
+
+def load(path: str | Path) -> Trace:
+    """An interchange CSV or one of the project's MCAP recordings, by suffix."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such file")
+    if path.suffix.lower() == ".mcap":
+        from core.recording.mcap_io import csv_meta, read_recording
+
+        rec = read_recording(path)
+        return Trace(dict(rec.trace.signals), csv_meta(rec))
+    from core.recording.csv_io import read_csv
+
+    try:
+        return read_csv(path)
+    except DataError as exc:
+        head = path.read_text(errors="replace")[:2000]
+        if "q_meas_m" in head and "force_N" in head:
+            raise DataError(f"{exc}. This is the EMPS benchmark's layout: use --adapter emps") from None
+        raise
+
+
+@dataclass
+class Recording:
+    """A checked recording at :data:`WORK_RATE_HZ` with its derived signals."""
+
+    t: np.ndarray
+    u: np.ndarray
+    omega: np.ndarray
+    theta: np.ndarray | None
+    x: np.ndarray | None
+    i: np.ndarray | None
+    omega_ref: np.ndarray | None
+    meta: dict
+    rate_hz: float
+    source_rate_hz: float
+    known: np.ndarray | None = None
+    """u-channel regressors of an effect already found (N x q), fitted along with any other"""
+    domega: np.ndarray = field(init=False)
+    """d omega/dt by central differences [rps/s]"""
+    moving: np.ndarray = field(init=False)
+    """|omega| >= STANDSTILL_RPS: where the metric is taken"""
+    fit: np.ndarray = field(init=False)
+    """the fitting part (alternate segments); ~fit is held out"""
+
+    def __post_init__(self) -> None:
+        self.domega = np.gradient(self.omega, self.t)
+        self.moving = np.abs(self.omega) >= STANDSTILL_RPS
+        seg = np.floor((self.t - self.t[0]) / SEGMENT_S).astype(int)
+        self.fit = seg % 2 == 0
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def protocol(self) -> str | None:
+        p = self.meta.get("protocol") or None
+        return p if p in ("tracking", "identify", "gap-probe") else None
+
+    def has(self, name: str) -> bool:
+        return getattr(self, name) is not None
+
+
+def prepare(tr: Trace) -> Recording:
+    """Check a recording and bring it to 1 kHz; every problem is one clear DataError."""
+    missing = [c for c in REQUIRED if c not in tr.signals]
+    if missing:
+        raise DataError(f"the recording lacks column(s) {', '.join(missing)} (needs t, u, omega)")
+    cols = {c: np.asarray(tr[c], dtype=float) for c in (*REQUIRED, *OPTIONAL) if c in tr.signals}
+    n = len(cols["t"])
+    if n < 10:
+        raise DataError(f"the recording has {n} samples: too short to say anything")
+    for c, v in cols.items():
+        bad = ~np.isfinite(v)
+        if bad.any():
+            raise DataError(
+                f"column {c} has {int(bad.sum())} non-finite value(s), the first at row {int(np.argmax(bad))}"
+            )
+    dt = np.diff(cols["t"])
+    if np.any(dt <= 0):
+        k = int(np.argmax(dt <= 0))
+        what = "repeated" if dt[k] == 0 else "going backwards"
+        raise DataError(f"time is {what} at row {k + 1} (t = {cols['t'][k + 1]!r} s): t must increase")
+    step = float(np.median(dt))
+    rate = 1.0 / step
+    if rate < 0.99 * WORK_RATE_HZ:
+        raise DataError(f"sample rate {rate:.0f} Hz: the diagnosis needs 1 kHz or more")
+    if np.max(dt) > 5 * step:
+        k = int(np.argmax(dt))
+        raise DataError(f"a gap in time of {dt[k]:.4g} s at row {k + 1}: the recording is not continuous")
+    duration = cols["t"][-1] - cols["t"][0]
+    if duration < MIN_DURATION_S:
+        raise DataError(f"the recording is {duration:.2f} s long: the diagnosis needs at least {MIN_DURATION_S:.0f} s")
+    m = round(rate / WORK_RATE_HZ)
+    if m > 1:  # interval means down to 1 kHz
+        n_out = n // m
+        cols = {c: v[: n_out * m].reshape(n_out, m).mean(axis=1) for c, v in cols.items()}
+    work = rate / m
+    return Recording(
+        t=cols["t"],
+        u=cols["u"],
+        omega=cols["omega"],
+        theta=cols.get("theta"),
+        x=cols.get("x"),
+        i=cols.get("i"),
+        omega_ref=cols.get("omega_ref"),
+        meta=dict(tr.meta),
+        rate_hz=work,
+        source_rate_hz=rate,
+    )
+
+
+def ms(r: np.ndarray) -> float:
+    """Mean square [unit^2]; 0 for an empty selection."""
+    return float(np.mean(r * r)) if r.size else 0.0
+
+
+TRAVEL_M_PER_REV = NOMINAL_RIG.travel_m_per_rev

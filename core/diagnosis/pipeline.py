@@ -1,0 +1,284 @@
+"""``stribeck diagnose``: where the simulation departs from a recording, which unmodelled
+effect causes it, and how much of the gap closes once it is added.
+
+Pipeline of pure steps (each in its module, each testable alone): prepare the recording
+(:mod:`.data`), re-identify the nominal model (:mod:`.nominal`), locate the gap
+(:mod:`.locate`), fit and score the candidates (:mod:`.candidates`) against a noise floor
+measured on a null recording, look for a second effect on what is left, and check the
+closed loop (:mod:`.closedloop`).
+
+Scores. Each candidate is scored on its own channel (u, i, x or theta) by how much of the
+*explainable* held-out mean square it removes, score = (MS_before - MS_after) / (MS_before -
+MS_floor), where MS_floor is what the same candidate leaves on a null recording: the same
+protocol re-simulated with the re-identified nominal model and the logger's noise (a
+parametric bootstrap of "nothing is missing"). A candidate is significant when it removes
+clearly more than it removes on the null recording and more than the noise floor's own
+scatter; without a protocol the null is the recording with the candidate's correction
+shifted in time (block surrogates).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from core.diagnosis import locate
+from core.diagnosis.candidates import CANDIDATES, Fitted
+from core.diagnosis.data import Recording, ms, prepare
+from core.diagnosis.nominal import DATASHEET, J_PRIME, NominalFit, correlation_samples, fit_nominal, gap_ms
+from core.trace import Trace
+
+PAYLOAD_TOLERANCE = 0.10
+"""a J' more than this far from the datasheet's is a payload (the issue's rule)"""
+SIGNIFICANCE_FACTOR = 3.0
+"""a significant candidate removes more than this many times what it removes on the null"""
+MIN_SCORE = 0.5
+"""... and at least half of the explainable gap on its channel"""
+PARAM_PENALTY = 0.01
+"""score penalty per fitted parameter, for choosing between candidates that explain as much"""
+HORIZON_S = 0.02
+"""the short-horizon velocity prediction [s]"""
+
+
+def _candidates(rec: Recording, nom: NominalFit, device: str, only=None) -> dict[str, Fitted]:
+    out = {}
+    for name, fn in CANDIDATES.items():
+        if only is not None and name not in only:
+            continue
+        f = fn(rec, nom, device)
+        if f is not None:
+            out[name] = f
+    return out
+
+
+def _null_recording(rec: Recording, nom: NominalFit, seed: int = 12345) -> Recording | None:
+    """The recording's protocol re-simulated with the re-identified nominal model and the
+    logger's noise: what the data would look like if nothing were missing."""
+    if rec.protocol is None:
+        return None
+    from core.friction import Tustin
+    from core.recording.record import record
+    from core.standin import Standin
+
+    fr = Tustin(
+        F_S_A=max(nom.F_S_A, nom.F_C_A + 1e-6),
+        F_C_A=max(nom.F_C_A, 1e-6),
+        omega_s_rps=nom.omega_s_rps,
+        F_v_A_per_rps=max(nom.F_v_A_per_rps, 0.0),
+    )
+    sd = Standin(effects=(), friction=fr, name="null")
+    tr = record(rec.protocol, sd, seed=seed, rate_hz=rec.rate_hz)
+    return prepare(
+        Trace(
+            {k: tr[k] for k in tr.signals if k in ("t", "u", "omega", "theta", "x", "i") and rec.has(k)},
+            {"protocol": rec.protocol},
+        )
+    )
+
+
+def _surrogate_floor(rec: Recording, f: Fitted, nom_u: np.ndarray) -> tuple[float, float]:
+    """Without a protocol: the candidate's u correction shifted by ~1/3 of the record."""
+    shift = rec.n // 3
+    corr = np.roll(f.u_hat - nom_u, shift)
+    sel = rec.moving & ~rec.fit
+    before = ms((rec.u - nom_u)[sel])
+    return before, ms((rec.u - nom_u - corr)[sel])
+
+
+def _score(f: Fitted, floor: tuple[float, float] | None, n_eff: float, shrink: float) -> dict:
+    """Channel score, significance and the ranking score of a fitted candidate.
+
+    ``floor``: (before, after) of the same candidate on the null recording; what noise leaves
+    on that channel is the smaller of the two. Significant: the candidate removes at least
+    half of the explainable mean square, more than SIGNIFICANCE_FACTOR times what it removes
+    on the null, and more than 4 standard errors of the floor's own estimate (n_eff
+    independent held-out samples)."""
+    before, after = f.channel_before, f.channel_after
+    d = before - after
+    if floor is not None:
+        nb, na = floor
+        d_null = max(nb - na, 0.0)
+        floor_ms = min(nb, na, before)
+    else:
+        d_null, floor_ms = 0.0, 0.0
+    explainable = max(before - floor_ms, 0.05 * before, 1e-300)
+    score = float(np.clip(d / explainable, -1.0, 1.2))
+    se = floor_ms * math.sqrt(2.0 / max(n_eff, 1.0))
+    significant = bool(before > 0 and score >= MIN_SCORE and d > SIGNIFICANCE_FACTOR * d_null and d > 4.0 * se)
+    if f.name == "payload":
+        ratio = f.params["J_prime_A_per_rps2"] / J_PRIME
+        significant = significant and abs(ratio - 1.0) > PAYLOAD_TOLERANCE
+    return {
+        "score": float(0.5 * (score + shrink) - PARAM_PENALTY * f.n_params),
+        "channel_score": score,
+        "significant": significant,
+        "channel": f.channel,
+        "channel_before": float(before),
+        "channel_after": float(after),
+        "null_floor": None if floor is None else float(floor_ms),
+    }
+
+
+def _clean(v):
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.generic):
+        return _clean(v.item())
+    return v
+
+
+def _velocity_prediction_ms(rec: Recording, u_hat: np.ndarray, J: float = J_PRIME) -> float:
+    """Mean square error [rps^2] of a HORIZON_S open-loop velocity prediction along the
+    measured path: the integral of the current residual over the horizon, / J'."""
+    m = max(1, round(HORIZON_S * rec.rate_hz))
+    r = np.where(rec.moving, rec.u - u_hat, 0.0)
+    c = np.concatenate([[0.0], np.cumsum(r) * rec.dt_s])
+    err = (c[m:] - c[:-m]) / J
+    held = (~rec.fit)[: len(err)]
+    return ms(err[held])
+
+
+def diagnose(
+    tr: Trace, device: str = "cpu", progress=None, closed_loop: bool = True, keep_series: bool = False
+) -> dict:
+    """The whole diagnosis of one recording; ``progress(fraction, text)`` is told how far it is."""
+    t0 = time.perf_counter()
+    say = progress or (lambda f, s: None)
+    say(0.0, "preparing")
+    rec = prepare(tr)
+    say(0.05, "re-identifying the nominal model")
+    nom = fit_nominal(rec, rec.fit)
+    u_ds = DATASHEET.predict(rec.omega, rec.domega)
+    u_nom = nom.predict(rec.omega, rec.domega)
+    ms_ds, ms_nom = gap_ms(rec, u_ds), gap_ms(rec, u_nom)
+    say(0.15, "fitting the candidates")
+    cands = _candidates(rec, nom, device)
+    say(0.45, "measuring the noise floor on a null recording")
+    null = _null_recording(rec, nom)
+    floors: dict[str, tuple[float, float]] = {}
+    if null is not None:
+        nom0 = fit_nominal(null, null.fit)
+        for name, f in _candidates(null, nom0, device, only=set(cands)).items():
+            floors[name] = (f.channel_before, f.channel_after)
+    else:
+        for name, f in cands.items():
+            if f.channel == "u":
+                floors[name] = _surrogate_floor(rec, f, u_nom)
+    say(0.7, "ranking")
+    n_eff = float(np.sum(rec.moving & ~rec.fit)) / correlation_samples(rec.u - u_nom)
+    scored = []
+    for name, f in cands.items():
+        shrink = 1.0 - gap_ms(rec, f.u_hat) / ms_nom if ms_nom > 0 else 0.0
+        scored.append((f, _score(f, floors.get(name), n_eff, shrink), shrink))
+    scored.sort(key=lambda e: (e[1]["significant"], e[1]["score"]), reverse=True)
+    found = [e for e in scored if e[1]["significant"]][:1]
+    if found:  # a second effect on what is left, fitted along with the first one
+        f1 = found[0][0]
+        if f1.channel == "u" and f1.name != "dynamic_friction":
+            rec2 = replace_u(rec, rec.u, known=f1.extra["columns"])
+            joint = True
+        else:  # the first effect's correction taken as known
+            rec2 = replace_u(rec, rec.u - (f1.u_hat - u_nom))
+            joint = False
+        u_names = {n for n, f in cands.items() if f.channel == "u" and n != f1.name}
+        again = _candidates(rec2, nom, device, only=u_names)
+        ms1 = gap_ms(rec, f1.u_hat)
+        best2 = None
+        for f, sc, _ in scored:
+            if f.name == f1.name or (not sc["significant"] and f.name not in again):
+                continue
+            if f.name in again:  # u channel: refitted with the first effect
+                g = again[f.name]
+                f2u = g.u_hat if joint else g.u_hat + (f1.u_hat - u_nom)
+                sh2 = 1.0 - gap_ms(rec, f2u) / ms_nom
+                cand = (replace(g, u_hat=f2u), _score(g, floors.get(f.name), n_eff, sh2), sh2)
+            else:  # its own channel is untouched by the first effect
+                f2u = f.u_hat + (f1.u_hat - u_nom)
+                sh2 = 1.0 - gap_ms(rec, f2u) / ms_nom
+                cand = (replace(f, u_hat=f2u), sc, sh2)
+            gain = ms1 - gap_ms(rec, cand[0].u_hat)
+            if cand[1]["significant"] and gain > 0 and (best2 is None or cand[1]["score"] > best2[1]["score"]):
+                best2 = cand
+        if best2 is not None:
+            found.append(best2)
+    u_after = found[-1][0].u_hat if found else u_nom  # the last one found carries the ones before
+    ms_after = gap_ms(rec, u_after)
+    say(0.8, "locating the gap")
+    where = locate.locations(rec, rec.u - u_nom)
+    where_after = locate.locations(rec, rec.u - u_after)
+    doc = {
+        "top_effect": found[0][0].name if found else None,
+        "found": [f.name for f, _, _ in found],
+        "effects": [{"name": f.name, "params": f.params, "heldout_shrink": shrink, **sc} for f, sc, shrink in scored],
+        "gap": {
+            "metric": "mean square of the current residual u - u_hat over held-out moving samples [A^2]",
+            "datasheet": ms_ds,
+            "before": ms_nom,
+            "after": ms_after,
+            "unexplained": ms_after / ms_nom if ms_nom > 0 else None,
+            "velocity_prediction": {
+                "horizon_s": HORIZON_S,
+                "before_rps2": _velocity_prediction_ms(rec, u_nom),
+                "after_rps2": _velocity_prediction_ms(rec, u_after),
+            },
+            "standstill_samples_excluded": float(np.mean(~rec.moving)),
+            "heldout_fraction": float(np.mean(~rec.fit)),
+        },
+        "locations": where["top"],
+        "location_map": where["all"],
+        "locations_after": where_after["all"],
+        "nominal": {
+            "datasheet": DATASHEET.to_json(),
+            "refit": nom.to_json(),
+            "gap_datasheet": ms_ds,
+            "gap_refit": ms_nom,
+        },
+        "not_excited": locate.not_excited(rec),
+        "recording": {
+            "samples": rec.n,
+            "duration_s": float(rec.t[-1] - rec.t[0]),
+            "rate_hz": rec.source_rate_hz,
+            "protocol": rec.protocol,
+            "source": rec.meta.get("source"),
+            "columns": [c for c in ("theta", "x", "i", "omega_ref") if rec.has(c)],
+        },
+        "noise_floor": "null recording" if null is not None else "time-shifted surrogates",
+    }
+    if closed_loop and rec.protocol is not None:
+        say(0.85, "re-simulating the closed loop")
+        from core.diagnosis.closedloop import closed_loop_check
+
+        doc["closed_loop"] = closed_loop_check(rec, nom, [f for f, _, _ in found])
+    else:
+        doc["closed_loop"] = None
+    series = None
+    if keep_series:
+        series = {
+            "t": rec.t, "omega": rec.omega, "u": rec.u, "theta": rec.theta, "x": rec.x, "moving": rec.moving,
+            "fit": rec.fit, "u_nominal": u_nom, "u_after": u_after,
+        }  # fmt: skip
+    if doc["closed_loop"] is not None:
+        cl = doc["closed_loop"]
+        sim = {"omega_sim_before": cl.pop("omega_sim_before"), "omega_sim_after": cl.pop("omega_sim_after")}
+        if series is not None:
+            series.update(sim)
+    doc["elapsed_s"] = time.perf_counter() - t0
+    say(1.0, "done")
+    doc = _clean(doc)
+    if series is not None:
+        doc["_series"] = series
+    return doc
+
+
+def replace_u(rec: Recording, u: np.ndarray, known: np.ndarray | None = None) -> Recording:
+    """The same recording with another u (and the regressors of an effect already found)."""
+    return Recording(
+        rec.t, u, rec.omega, rec.theta, rec.x, rec.i, rec.omega_ref, rec.meta, rec.rate_hz, rec.source_rate_hz, known
+    )  # fmt: skip

@@ -1,0 +1,79 @@
+"""The diagnosis in a process of its own, for servers: it is CPU-bound Python for seconds, and
+in the server's process it would take the interpreter lock from the real-time loop thread.
+
+:func:`diagnose_file` starts a spawned process, relays its progress and returns its result.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+from pathlib import Path
+
+from core.errors import DataError, StribeckError
+
+
+def _child(path: str, q, report_dir: str | None) -> None:
+    try:
+        from core.diagnosis.data import load
+        from core.diagnosis.pipeline import diagnose
+
+        doc = diagnose(load(path), progress=lambda f, s: q.put(("progress", f, s)), keep_series=True)
+        if report_dir is not None:
+            from core.diagnosis.report import write_report
+
+            q.put(("progress", 1.0, "drawing the figures"))
+            try:
+                doc["report"] = str(write_report(doc, doc["_series"], report_dir))
+            except Exception as exc:  # the diagnosis stands without its figures
+                doc["report_error"] = f"{type(exc).__name__}: {exc}"
+        q.put(("done", doc))
+    except StribeckError as exc:
+        q.put(("refused", str(exc)))
+    except Exception as exc:  # reported to the parent, which logs it
+        q.put(("failed", f"{type(exc).__name__}: {exc}"))
+
+
+def diagnose_file(
+    path: Path, progress=None, cancelled=lambda: False, timeout_s: float = 600.0, report_dir: Path | None = None
+) -> dict:
+    """The diagnosis of the recording at ``path`` (with ``_series``; with ``report_dir`` also
+    its report written there, ``doc["report"]`` the index), run in a spawned process.
+    Raises DataError for a recording the diagnosis refuses, RuntimeError if it fails, is
+    cancelled or takes longer than ``timeout_s``."""
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    p = ctx.Process(
+        target=_child,
+        args=(str(path), q, None if report_dir is None else str(report_dir)),
+        name="stribeck-diagnose",
+        daemon=True,
+    )
+    p.start()
+    waited = 0.0
+    try:
+        while True:
+            if cancelled():
+                raise RuntimeError("cancelled")
+            try:
+                msg = q.get(timeout=0.2)
+            except queue.Empty:
+                waited += 0.2
+                if not p.is_alive() and q.empty():
+                    raise RuntimeError(f"the diagnosis process ended without a result (exit {p.exitcode})") from None
+                if waited > timeout_s:
+                    raise RuntimeError(f"the diagnosis took longer than {timeout_s:.0f} s") from None
+                continue
+            if msg[0] == "progress":
+                if progress is not None:
+                    progress(msg[1], msg[2])
+            elif msg[0] == "done":
+                return msg[1]
+            elif msg[0] == "refused":
+                raise DataError(msg[1])
+            else:
+                raise RuntimeError(msg[1])
+    finally:
+        if p.is_alive():
+            p.terminate()
+        p.join(timeout=5)

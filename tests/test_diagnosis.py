@@ -1,0 +1,175 @@
+"""The gap diagnosis: each step alone, the whole pipeline on stand-in recordings whose effect it
+is not told, bad input, and a small seeded run of the withheld-effect benchmark."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.diagnosis import locate
+from core.diagnosis.benchmark import TUNING_SEED, plan, run_case, summarize
+from core.diagnosis.data import STANDSTILL_RPS, load, prepare
+from core.diagnosis.nominal import DATASHEET, fit_nominal, gap_ms
+from core.diagnosis.pipeline import diagnose
+from core.errors import DataError
+from core.recording.csv_io import write_csv
+from core.recording.record import record, write_recording
+from core.standin import Standin, make_effect
+from core.standin.scenarios import build_standin
+from core.trace import Trace
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED = 11  # not the tuning seed
+assert SEED != TUNING_SEED
+
+
+@pytest.fixture(scope="module")
+def null_probe():
+    return record("gap-probe", build_standin(None, (), seed=SEED), seed=SEED)
+
+
+@pytest.fixture(scope="module")
+def cogging_probe():
+    e = make_effect("cogging", amplitude_A=0.018, per_rev=11, phase_rad=1.0)
+    return record("gap-probe", build_standin(None, (e,), seed=SEED), seed=SEED)
+
+
+def test_nominal_refit_finds_the_units_spread_not_an_effect(null_probe):
+    sd = build_standin(None, (), seed=SEED)
+    rec = prepare(null_probe)
+    nom = fit_nominal(rec, rec.fit)
+    truth = sd.friction
+    for name in ("F_C_A", "F_v_A_per_rps"):
+        got, want = getattr(nom, name), getattr(truth, name)
+        assert abs(got - want) < max(4 * nom.std[name], 0.01 * want), name
+    # F_S is the curve's value at rest, extrapolated from |omega| >= 0.02 rps where breakaway
+    # transients sit on it: biased by a few per cent, more than its statistical uncertainty
+    assert pytest.approx(truth.F_S_A, rel=0.06) == nom.F_S_A
+    assert abs(nom.offset_A) < 1e-3
+    # the re-identified model closes most of the datasheet's gap on a unit with spread
+    assert gap_ms(rec, nom.predict(rec.omega, rec.domega)) < 0.2 * gap_ms(rec, DATASHEET.predict(rec.omega, rec.domega))
+
+
+def test_standstill_is_excluded_and_counted(null_probe):
+    rec = prepare(null_probe)
+    assert np.all(np.abs(rec.omega[~rec.moving]) < STANDSTILL_RPS)
+    assert 0.01 < np.mean(~rec.moving) < 0.5
+    assert 0.4 < np.mean(rec.fit) < 0.6  # alternate segments
+
+
+def test_locations_put_a_position_bump_where_it_is(null_probe):
+    rec = prepare(null_probe)
+    x = rec.x
+    r = np.where((x > 0.04) & (x < 0.05), 0.01, 0.0) + np.random.default_rng(0).normal(0, 1e-4, rec.n)
+    where = locate.locations(rec, r)
+    assert where["top"][0]["where"] == "x 4-5 cm" and where["top"][0]["share"] > 0.9
+    shares = [e["share"] for e in where["all"] if e["kind"] == "velocity"]
+    assert sum(shares) == pytest.approx(1.0)
+
+
+def test_null_recording_has_no_effect(null_probe):
+    doc = diagnose(null_probe, closed_loop=False)
+    assert doc["top_effect"] is None and doc["found"] == []
+    assert doc["gap"]["unexplained"] == 1.0
+
+
+def test_cogging_is_found_named_and_closed(cogging_probe):
+    doc = diagnose(cogging_probe)
+    assert doc["top_effect"] == "cogging"
+    top = doc["effects"][0]
+    assert top["params"]["per_rev"] == 11 and top["params"]["amplitude_A"] == pytest.approx(0.018, rel=0.1)
+    assert top["heldout_shrink"] > 0.8 and doc["gap"]["unexplained"] < 0.2
+    assert any("11 per motor rev" in x["where"] for x in doc["locations"])
+    assert doc["closed_loop"]["nrmse_after"] < doc["closed_loop"]["nrmse_before"]
+    g = doc["gap"]
+    assert g["velocity_prediction"]["after_rps2"] < g["velocity_prediction"]["before_rps2"]
+
+
+def test_what_a_recording_cannot_reveal():
+    tr = record("tracking", Standin.unit((), seed=2), seed=2)
+    bare = Trace({k: tr[k] for k in ("t", "u", "omega")}, {"source": "rig"})
+    names = {x["name"] for x in locate.not_excited(prepare(bare))}
+    assert {"current_lag", "time_delay", "string_compliance", "backlash", "cogging", "velocity_sensing"} <= names
+    doc = diagnose(bare)
+    assert doc["closed_loop"] is None and doc["noise_floor"] == "time-shifted surrogates"
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def stribeck(*args):
+    return subprocess.run([sys.executable, "-m", "core.cli", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_bad_recordings_get_a_clear_message_and_exit_2(tmp_path, null_probe):
+    t = np.arange(0, 8, 1e-3)
+    ok = "t,u,omega\n" + "\n".join(f"{a},{0.1},{1.0}" for a in t)
+    cases = {
+        "missing.csv": "t,u\n0,1\n0.001,2\n",
+        "nan.csv": ok.replace("\n0.5,0.1,1.0", "\n0.5,nan,1.0"),
+        "repeated.csv": ok.replace("\n0.002,", "\n0.001,"),
+        "backwards.csv": "t,u,omega\n0,0,0\n0.002,0,0\n0.001,0,0\n" + "\n".join(f"{a},0,0" for a in t[3:]),
+        "short.csv": "t,u,omega\n" + "\n".join(f"{a},0.1,1" for a in t[:2000]),
+        "slow.csv": "t,u,omega\n" + "\n".join(f"{a},0.1,1" for a in np.arange(0, 20, 0.01)),
+        "truncated.csv": ok[: len(ok) // 2].rsplit(",", 1)[0],
+        "foreign.csv": "\x89PNG\r\n\x1a\n binary",
+        "empty.csv": "",
+    }
+    for name, text in cases.items():
+        p = stribeck("diagnose", str(_write(tmp_path / name, text)), "--json")
+        assert p.returncode == 2, (name, p.stdout[:200], p.stderr[-300:])
+        assert "error" in p.stderr and "Traceback" not in p.stderr, (name, p.stderr[-300:])
+    mcap = write_recording(null_probe, tmp_path / "ok.mcap")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 3])
+    p = stribeck("diagnose", str(cut))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert stribeck("diagnose", str(tmp_path / "nothing.csv")).returncode == 2
+    with pytest.raises(DataError, match="increase"):
+        prepare(Trace({"t": np.array([0.0, 1.0, 1.0, *range(2, 20)]), "u": np.zeros(21), "omega": np.zeros(21)}))
+
+
+def test_diagnose_json_shape_from_mcap_at_10_khz(tmp_path, cogging_probe):
+    e = make_effect("payload", mass_factor=3.0)
+    tr = record("gap-probe", build_standin(None, (e,), seed=3), seed=3, rate_hz=10_000)
+    path = write_recording(tr, tmp_path / "p.mcap")
+    p = stribeck("diagnose", str(path), "--json")
+    assert p.returncode == 0, p.stderr[-500:]
+    doc = json.loads(p.stdout)
+    assert set(doc) >= {
+        "top_effect",
+        "effects",
+        "gap",
+        "locations",
+        "nominal",
+        "not_excited",
+        "closed_loop",
+        "elapsed_s",
+    }
+    assert set(doc["gap"]) >= {"metric", "before", "after", "unexplained"}
+    assert set(doc["closed_loop"]) >= {"nrmse_before", "nrmse_after"}
+    assert set(doc["effects"][0]) >= {"name", "params", "heldout_shrink", "score", "significant"}
+    assert doc["top_effect"] == "payload" and doc["effects"][0]["params"]["mass_factor"] == pytest.approx(3.0, rel=0.1)
+    assert doc["recording"]["rate_hz"] == pytest.approx(10_000, rel=1e-3)
+    csv = tmp_path / "c.csv"
+    write_csv(cogging_probe, csv, cogging_probe.meta)
+    assert load(csv).meta == {"source": "stand-in", "protocol": "gap-probe"}
+
+
+def test_withheld_effect_benchmark_small_seeded_run():
+    """A small version of `stribeck gap-benchmark` on a seed the thresholds were not set on."""
+    cases = plan(seed=SEED, cases=1)
+    pick = [c for c in cases if c["kind"] == "null"][:1]
+    pick += [c for c in cases if c["kind"] == "single" and c["truth"] in ("position_friction", "payload", "time_delay")]
+    results = [run_case(c) for c in pick]
+    s = summarize(results)
+    assert s["null_false_positive_rate"] == 0.0
+    assert s["top1_accuracy"] >= 2 / 3
+    assert s["confusion"]["none"]["none"] == 1
