@@ -99,8 +99,15 @@ def test_non_finite_state_trips_and_recovers(tmp_path):
     with running_server(tmp_path, speed="max") as (base, server):
         httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
         lt = app_of(server).state.loop
-        lt.loop.x[1] = np.nan  # what a numerical blow-up would leave (test only: reaches into the loop)
-        st_ = wait_state(base, lambda s: s["trip"] is not None)
+
+        # what a numerical blow-up would leave (test only: reaches into the loop; a write in the
+        # middle of a block is overwritten by that block's end, so poke until it is seen)
+        def poked(s):
+            if s["trip"] is None:
+                lt.loop.x[1] = np.nan
+            return s["trip"] is not None
+
+        st_ = wait_state(base, poked)
         assert st_["trip"]["reason"] == "non_finite"
         t = st_["sim_time_s"]
         st_ = wait_state(base, lambda s: s["sim_time_s"] > t + 1.0)

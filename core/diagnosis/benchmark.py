@@ -103,6 +103,9 @@ def summarize(results: list[dict]) -> dict:
 
 
 def gap_benchmark(seed: int = 1, cases: int = 2, progress: bool = True) -> dict:
+    import torch
+
+    torch.set_num_threads(1)  # many small fits: threads only contend
     todo = plan(seed, cases)
     results = []
     for case in tqdm(todo, desc="gap-benchmark", unit="case", disable=not progress):

@@ -335,7 +335,33 @@ def _i_candidate(name, rec, nom, grid, model, param_of, u_model, i_of_u):
     g = float(grid[k])
     before = float(np.sum(wh * np.abs(Hh[band] - 1.0) ** 2) / np.sum(wh))
     after = float(np.sum(wh * np.abs(Hh[band] - model(f[band], g)) ** 2) / np.sum(wh))
-    return Fitted(name, "i", param_of(g), 1, before, after, u_model(g), {"T_s": g, "correction": rec.u - i_of_u(g)})
+    # nested test: a lag and a delay both shift the phase; the joint model says which one the
+    # data need (a lag is a loss of gain too, a delay is not)
+    tau_j, T_j = _joint_amplifier(f[band], Hf[band], wf)
+    # a phase lag without a loss of gain at 1 kHz is a delay
+    needed = {"current_lag": tau_j >= LAG_MIN_S, "time_delay": tau_j < LAG_MIN_S or T_j >= JOINT_DELAY_MIN_S}[name]
+    if not needed:
+        after = before
+    extra = {"T_s": g, "correction": rec.u - i_of_u(g), "joint_tau_s": tau_j, "joint_delay_s": T_j}
+    return Fitted(name, "i", param_of(g), 1, before, after, u_model(g), extra)
+
+
+JOINT_DELAY_MIN_S = 5e-5
+"""half a loop step: a joint fit's delay below this is no delay"""
+
+
+def _joint_amplifier(f: np.ndarray, H: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """(tau [s], T [s]) of the best H = exp(-j w T) / (1 + j w tau) on a grid (tau 0 or from
+    0.1 ms, T from 0)."""
+    taus = np.concatenate([[0.0], np.geomspace(1e-4, 1e-2, 40)])
+    Ts = np.linspace(0.0, 1.5e-3, 61)
+    jw = 2j * np.pi * f
+    lag = 1.0 / (1.0 + jw[None, :] * taus[:, None])  # (A, F)
+    dl = np.exp(-jw[None, :] * Ts[:, None])  # (B, F)
+    model = lag[:, None, :] * dl[None, :, :]
+    err = np.sum(w * np.abs(H[None, None, :] - model) ** 2, axis=2)
+    a, b = np.unravel_index(int(np.argmin(err)), err.shape)
+    return float(taus[a]), float(Ts[b])
 
 
 def _u_hat_amplifier(rec, nom, i_of_u: np.ndarray) -> np.ndarray:
@@ -394,13 +420,13 @@ def cand_velocity_sensing(rec, nom, device="cpu"):
     before = _heldout_ms(rec.omega - wt, held)
     after = _heldout_ms(rec.omega - preds[k], held)
     # the u model: the inverse dynamics on the angle's motion instead of the reported velocity
+    tau = float(taus[k])
     w_true = _smooth(wt, 5)
     dw_true = np.gradient(w_true, rec.t)
     ch = Channel("u", rec.u - J_PRIME * dw_true, np.abs(w_true) >= 0.02)
     X = friction_columns(w_true, nom.omega_s_rps)[None]
     _, pred = batched_lstsq(X, ch.y, rec.fit & ch.sel, device)
     u_hat = J_PRIME * dw_true + pred[0]
-    tau = float(taus[k])
     return Fitted(
         "velocity_sensing",
         "theta",

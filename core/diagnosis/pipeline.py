@@ -39,6 +39,8 @@ MIN_SCORE = 0.5
 """... and at least half of the explainable gap on its channel"""
 PARAM_PENALTY = 0.01
 """score penalty per fitted parameter, for choosing between candidates that explain as much"""
+TIE = 0.02
+"""scores this close count as a tie (see _top)"""
 HORIZON_S = 0.02
 """the short-horizon velocity prediction [s]"""
 
@@ -89,7 +91,8 @@ def _surrogate_floor(rec: Recording, f: Fitted, nom_u: np.ndarray) -> tuple[floa
 
 
 def _score(f: Fitted, floor: tuple[float, float] | None, n_eff: float, shrink: float) -> dict:
-    """Channel score, significance and the ranking score of a fitted candidate.
+    """Channel score, significance and the ranking score of a fitted candidate (``shrink``,
+    its held-out shrink of the common u metric, is reported beside it, not mixed in).
 
     ``floor``: (before, after) of the same candidate on the null recording; what noise leaves
     on that channel is the smaller of the two. Significant: the candidate removes at least
@@ -112,7 +115,7 @@ def _score(f: Fitted, floor: tuple[float, float] | None, n_eff: float, shrink: f
         ratio = f.params["J_prime_A_per_rps2"] / J_PRIME
         significant = significant and abs(ratio - 1.0) > PAYLOAD_TOLERANCE
     return {
-        "score": float(0.5 * (score + shrink) - PARAM_PENALTY * f.n_params),
+        "score": float(score - PARAM_PENALTY * f.n_params),
         "channel_score": score,
         "significant": significant,
         "channel": f.channel,
@@ -120,6 +123,38 @@ def _score(f: Fitted, floor: tuple[float, float] | None, n_eff: float, shrink: f
         "channel_after": float(after),
         "null_floor": None if floor is None else float(floor_ms),
     }
+
+
+def _pair(rec, nom, scored, floors, n_eff, ms_nom, device, lead: int = 3) -> list:
+    """Joint fits of pairs among the ``lead`` best u-channel candidates (significant or not):
+    each member refitted with the other's regressors; a pair counts when both members are
+    significant given the other. Returns the best such pair's (fitted, score, shrink) or []."""
+    from itertools import combinations
+
+    us = [e[0] for e in scored if e[0].channel == "u" and e[0].extra.get("columns") is not None][:lead]
+    best, best_ms = [], math.inf
+    for a, b in combinations(us, 2):
+        out = []
+        for this, other in ((a, b), (b, a)):
+            g = CANDIDATES[this.name](replace_u(rec, rec.u, known=other.extra["columns"]), nom, device)
+            sh = 1.0 - gap_ms(rec, g.u_hat) / ms_nom if ms_nom > 0 else 0.0
+            out.append((g, _score(g, floors.get(this.name), n_eff, sh), sh))
+        if all(sc["significant"] for _, sc, _ in out):
+            joint = min(gap_ms(rec, g.u_hat) for g, _, _ in out)
+            if joint < best_ms:
+                best, best_ms = sorted(out, key=lambda e: e[1]["score"], reverse=True), joint
+    return best
+
+
+def _top(scored: list) -> list:
+    """The best significant candidate: the highest score; among those within TIE of it, the
+    one that closes most of the common gap metric (candidates on one channel that explain it
+    equally well, e.g. a string and a gear play, differ in how well they predict u)."""
+    sig = [e for e in scored if e[1]["significant"]]
+    if not sig:
+        return []
+    best = sig[0][1]["score"]
+    return [max((e for e in sig if e[1]["score"] >= best - TIE), key=lambda e: e[2])]
 
 
 def _clean(v):
@@ -178,8 +213,10 @@ def diagnose(
         shrink = 1.0 - gap_ms(rec, f.u_hat) / ms_nom if ms_nom > 0 else 0.0
         scored.append((f, _score(f, floors.get(name), n_eff, shrink), shrink))
     scored.sort(key=lambda e: (e[1]["significant"], e[1]["score"]), reverse=True)
-    found = [e for e in scored if e[1]["significant"]][:1]
-    if found:  # a second effect on what is left, fitted along with the first one
+    found = _top(scored)
+    if not found:  # two effects may each hide the other: try the leading u candidates in pairs
+        found = _pair(rec, nom, scored, floors, n_eff, ms_nom, device)
+    if len(found) == 1:  # a second effect on what is left, fitted along with the first one
         f1 = found[0][0]
         if f1.channel == "u" and f1.name != "dynamic_friction":
             rec2 = replace_u(rec, rec.u, known=f1.extra["columns"])
