@@ -23,6 +23,7 @@ import numpy as np
 from core.loop import ClosedLoop, LoopConfig
 from core.params import GAIN_SETS, NOMINAL_RIG, TRACK_CYCLES
 from core.reference import PAPER_REFERENCE
+from core.standin import kernel as K
 
 
 def _nfl_loop() -> ClosedLoop:
@@ -128,7 +129,7 @@ def bench_standin(standin, repeats: int = 5, cycles: int = TRACK_CYCLES) -> dict
         "rig": "standin",
         "scenario": standin.name,
         "effects": [e.name for e in standin.effects],
-        "sub_steps": int(standin.kernel()[3][-2]),
+        "sub_steps": int(standin.kernel()[3][K.E_NSUB]),
         "steps": n,
         "ns_per_step": ns,
         "realtime_factor": NOMINAL_RIG.dt_s / (ns * 1e-9),

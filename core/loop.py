@@ -59,6 +59,20 @@ def controller_step(ckind, cp, e, e_theta, dw_ref, fh, integ, filt, u_ref, dt):
     return open_loop_step(u_ref, cp[6]), integ, filt
 
 
+@njit(cache=True)
+def registers(plant, fp, cp, W1, W2, rp):
+    """The loop's parameter arrays as tuples (registers): LLVM cannot prove that the arrays
+    do not alias a block's output and would reload them on every step otherwise."""
+    return (
+        (plant[0], plant[1], plant[2], plant[3]),
+        (fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7]),
+        (cp[0], cp[1], cp[2], cp[3], cp[4], cp[5], cp[6]),
+        ((W1[0, 0], W1[0, 1]), (W1[1, 0], W1[1, 1]), (W1[2, 0], W1[2, 1])),
+        (W2[0], W2[1], W2[2]),
+        (rp[0], rp[1], rp[2], rp[3]),
+    )
+
+
 @njit(cache=True, nogil=True)
 def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0, rth0, u_ref, out):
     """Step ``out.shape[1]`` samples from step number ``k0`` (time k0*dt [s]).
@@ -73,14 +87,7 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0,
     The reference (``rkind``, ``rp``, table ``rtab``, phasor state ``rs``) is evaluated by
     :func:`core.reference.reference_step`.
     """
-    # Parameters into tuples (registers): LLVM cannot prove that the arrays do not alias
-    # ``out`` and would reload them on every step otherwise.
-    plant = (plant[0], plant[1], plant[2], plant[3])
-    fp = (fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7])
-    cp = (cp[0], cp[1], cp[2], cp[3], cp[4], cp[5], cp[6])
-    W1 = ((W1[0, 0], W1[0, 1]), (W1[1, 0], W1[1, 1]), (W1[2, 0], W1[2, 1]))
-    W2 = (W2[0], W2[1], W2[2])
-    rp = (rp[0], rp[1], rp[2], rp[3])
+    plant, fp, cp, W1, W2, rp = registers(plant, fp, cp, W1, W2, rp)
     dt = plant[P_DT]
     theta, omega, omega_prev = x[0], x[1], x[2]
     integ, filt = cs[0], cs[1]

@@ -28,6 +28,16 @@ def srv(tmp_path):
         yield base, server
 
 
+def headless_from(k0: int, cfg: LoopConfig) -> ClosedLoop:
+    """The loop the server ran, re-simulated headless from rest at step ``k0`` under ``cfg``
+    (its reference starting there, as a mode command starts it)."""
+    loop = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
+    loop.k = k0
+    loop.configure(cfg, reset_controller=True)
+    loop.restart_reference()
+    return loop
+
+
 def ws_url(base, query=""):
     return base.replace("http", "ws") + "/ws" + query
 
@@ -106,21 +116,15 @@ def test_command_during_track_changes_the_trajectory_from_that_block(srv):
     sel = (np.round(rec["t"] / dt) >= k0) & (np.round(rec["t"] / dt) < k1 + 2000)
     got = {k: v[sel] for k, v in rec.signals.items()}
     # re-simulate headless: the same loop from rest at k0, the gain changed at k1
-    loop = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
-    loop.k = k0
     cfg = LoopConfig(controller="pid", gains=GAIN_SETS["sim"]["pid"])
-    loop.configure(cfg, reset_controller=True)
-    loop.restart_reference()
+    loop = headless_from(k0, cfg)
     a = loop.run(k1 - k0)
     loop.configure(replace(cfg, gains=PIDGains(kp=0.05, ki=0.07, kd=0.005)))
     b = loop.run(2000)
     want = np.concatenate([a["omega"], b["omega"]])
     assert np.array_equal(got["omega"], want)
     # and the change mattered: the old gain would have given another trajectory
-    loop2 = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
-    loop2.k = k0
-    loop2.configure(cfg, reset_controller=True)
-    loop2.restart_reference()
+    loop2 = headless_from(k0, cfg)
     assert not np.array_equal(loop2.run(k1 - k0 + 2000)["omega"], want)
 
 
@@ -146,11 +150,8 @@ def test_rig_switches_live_between_nominal_and_a_stand_in(srv):
     k0, k1, k2 = (round(r["applied_at_s"] / dt) for r in (r0, r1.json(), r2))
     sel = (np.round(rec["t"] / dt) >= k0) & (np.round(rec["t"] / dt) < k2 + 1000)
     # re-simulate headless: nominal, then the stand-in from k1, then nominal again from k2
-    loop = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
-    loop.k = k0
     cfg = LoopConfig(controller="nfl", gains=GAIN_SETS["sim"]["nfl"])
-    loop.configure(cfg, reset_controller=True)
-    loop.restart_reference()
+    loop = headless_from(k0, cfg)
     a = loop.run(k1 - k0)
     sd = Standin.unit((make_effect("cogging", amplitude_A=0.03, per_rev=8), make_effect("backlash")), spread=None)
     loop.configure(replace(cfg, standin=sd))
@@ -160,10 +161,7 @@ def test_rig_switches_live_between_nominal_and_a_stand_in(srv):
     want = np.concatenate([a["omega"], b["omega"], c["omega"]])
     assert np.array_equal(rec["omega"][sel], want)
     # and the switch mattered: the nominal rig throughout gives another trajectory
-    nominal = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0)))
-    nominal.k = k0
-    nominal.configure(cfg, reset_controller=True)
-    nominal.restart_reference()
+    nominal = headless_from(k0, cfg)
     assert not np.array_equal(nominal.run(len(want))["omega"], want)
 
 

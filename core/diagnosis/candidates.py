@@ -168,14 +168,10 @@ def cand_direction_asymmetry(rec, nom, device="cpu"):
     return f
 
 
-def _x_of(rec: Recording) -> np.ndarray:
-    return rec.x if rec.x is not None else rec.theta * TRAVEL_M_PER_REV
-
-
 def cand_position_friction(rec, nom, device="cpu"):
     if rec.x is None and rec.theta is None:
         return None
-    x = _x_of(rec)
+    x = rec.position_m
     lev = _levels(rec.omega, nom)
     waves = np.geomspace(0.04, 0.25, 28)
     grid = [np.column_stack([lev * np.sin(2 * np.pi * x / lam), lev * np.cos(2 * np.pi * x / lam)]) for lam in waves]
@@ -319,7 +315,7 @@ def _transfer(u: np.ndarray, y: np.ndarray, mask: np.ndarray, fs: float, nper: i
     return f, H, coh
 
 
-def _i_candidate(name, rec, nom, grid, model, param_of, u_model, i_of_u):
+def _i_candidate(name, rec, nom, grid, model, param_of, i_of_u):
     """Fit a transfer ``model(f, g)`` from command to measured current in the frequency
     domain (fit segments), score it on the held-out segments' transfer (coherence-weighted
     squared error; "before" is the ideal amplifier, H = 1)."""
@@ -342,8 +338,9 @@ def _i_candidate(name, rec, nom, grid, model, param_of, u_model, i_of_u):
     needed = {"current_lag": tau_j >= LAG_MIN_S, "time_delay": tau_j < LAG_MIN_S or T_j >= JOINT_DELAY_MIN_S}[name]
     if not needed:
         after = before
-    extra = {"T_s": g, "correction": rec.u - i_of_u(g), "joint_tau_s": tau_j, "joint_delay_s": T_j}
-    return Fitted(name, "i", param_of(g), 1, before, after, u_model(g), extra)
+    i_g = i_of_u(g)
+    extra = {"T_s": g, "correction": rec.u - i_g, "joint_tau_s": tau_j, "joint_delay_s": T_j}
+    return Fitted(name, "i", param_of(g), 1, before, after, _u_hat_amplifier(rec, nom, i_g), extra)
 
 
 JOINT_DELAY_MIN_S = 5e-5
@@ -384,7 +381,6 @@ def cand_current_lag(rec, nom, device="cpu"):
         taus,
         lambda f, tau: 1.0 / (1.0 + 2j * np.pi * f * tau),
         lambda T: {"tau_ms": T * 1e3},
-        lambda T: _u_hat_amplifier(rec, nom, _lowpass(rec.u, 1 - math.exp(-rec.dt_s / T))),
         lambda T: _lowpass(rec.u, 1 - math.exp(-rec.dt_s / T)),
     )
 
@@ -398,7 +394,6 @@ def cand_time_delay(rec, nom, device="cpu"):
         Ts,
         lambda f, T: np.exp(-2j * np.pi * f * T),
         lambda T: {"samples": round(T / NOMINAL_RIG.dt_s), "delay_ms": T * 1e3},
-        lambda T: _u_hat_amplifier(rec, nom, _shift(rec.u, T, rec.dt_s)),
         lambda T: _shift(rec.u, T, rec.dt_s),
     )
 

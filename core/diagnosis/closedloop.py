@@ -7,12 +7,13 @@ from __future__ import annotations
 import numpy as np
 
 from core.diagnosis.candidates import Fitted
-from core.diagnosis.data import Recording
+from core.diagnosis.data import Recording, replace_u
 from core.diagnosis.nominal import NominalFit
 from core.errors import ParameterError
 from core.friction import Tustin
-from core.standin import Standin, make_effect
+from core.standin import NO_NOISE, Standin, make_effect
 from core.standin.effects import CATALOGUE
+from core.trace import Trace
 
 _KEYS = {
     "dynamic_friction": ("sigma0_A_per_rev",),
@@ -49,13 +50,15 @@ def as_effect(f: Fitted):
 
 
 def nominal_unit(nom: NominalFit, effects=()) -> Standin:
+    """A model unit (no logger noise) with the re-identified friction curve (kept physical:
+    F_S > F_C > 0, F_v >= 0), the datasheet's mechanics and ``effects``."""
     fr = Tustin(
         F_S_A=max(nom.F_S_A, nom.F_C_A + 1e-6),
         F_C_A=max(nom.F_C_A, 1e-6),
         omega_s_rps=nom.omega_s_rps,
         F_v_A_per_rps=max(nom.F_v_A_per_rps, 0.0),
     )
-    return Standin(effects=tuple(effects), friction=fr, name="model")
+    return Standin(effects=tuple(effects), friction=fr, noise=NO_NOISE, name="model")
 
 
 def nrmse(a: np.ndarray, b: np.ndarray) -> float:
@@ -67,7 +70,6 @@ def nominal_with(rec: Recording, found: list[Fitted]) -> NominalFit:
     """The nominal model re-identified with the found effects taken out of the data (what the
     friction curve is once the effect carries its own part)."""
     from core.diagnosis.nominal import fit_nominal
-    from core.diagnosis.pipeline import replace_u
 
     u = rec.u.copy()
     omega = None
@@ -79,11 +81,14 @@ def nominal_with(rec: Recording, found: list[Fitted]) -> NominalFit:
     return fit_nominal(replace_u(rec, u), rec.fit, omega=omega)
 
 
-def closed_loop_check(rec: Recording, nom: NominalFit, found: list[Fitted]) -> dict:
+def closed_loop_check(rec: Recording, nom: NominalFit, found: list[Fitted], before: Trace | None = None) -> dict:
+    """Velocity NRMSE of the protocol re-simulated (noise-free) with the nominal model
+    (``before``, if already run) and with the found effects."""
     from core.recording.record import record
 
     effects = [e for e in (as_effect(f) for f in found) if e is not None]
-    before = record(rec.protocol, nominal_unit(nom), rate_hz=rec.rate_hz)
+    if before is None:
+        before = record(rec.protocol, nominal_unit(nom), rate_hz=rec.rate_hz)
     nom_after = nominal_with(rec, found) if found else nom
     try:
         after_unit = nominal_unit(nom_after, effects)

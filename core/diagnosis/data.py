@@ -6,7 +6,7 @@ Everything here is pure apart from :func:`load`, which reads a file.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +92,18 @@ class Recording:
 
     def has(self, name: str) -> bool:
         return getattr(self, name) is not None
+
+    @property
+    def position_m(self) -> np.ndarray | None:
+        """The carriage position [m]: x, or theta times the travel per rev when x is missing."""
+        if self.x is not None:
+            return self.x
+        return None if self.theta is None else self.theta * TRAVEL_M_PER_REV
+
+
+def replace_u(rec: Recording, u: np.ndarray, known: np.ndarray | None = None) -> Recording:
+    """The same recording with another u (and the regressors of an effect already found)."""
+    return replace(rec, u=u, known=known)
 
 
 def prepare(tr: Trace) -> Recording:

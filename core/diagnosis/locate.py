@@ -8,7 +8,7 @@ import itertools
 
 import numpy as np
 
-from core.diagnosis.data import TRAVEL_M_PER_REV, Recording
+from core.diagnosis.data import Recording
 
 VELOCITY_BANDS_RPS = (0.02, 0.5, 2.0, 5.0, 10.0, np.inf)
 FREQUENCY_BANDS_HZ = (0.0, 1.0, 5.0, 20.0, 50.0, np.inf)
@@ -45,7 +45,7 @@ def locations(rec: Recording, r: np.ndarray, top: int = 5) -> dict:
         near[max(0, k - span) : k + span + 1] = True
     out += _shares(r2, ["away from reversals", "near reversals"], near[m].astype(int), "reversal")
     out += _shares(r2, ["moving -", "moving +"], (w > 0).astype(int), "direction")
-    x = rec.x if rec.x is not None else (rec.theta * TRAVEL_M_PER_REV if rec.theta is not None else None)
+    x = rec.position_m
     if x is not None:
         xm = x[m]
         edges = np.arange(np.floor(xm.min() * 100) / 100, xm.max() + 0.01, 0.01)
@@ -119,7 +119,7 @@ def not_excited(rec: Recording) -> list[dict]:
         no("velocity_sensing", "no motor angle (column theta) to check the velocity against")
     elif np.ptp(rec.theta) < 2.0:
         no("cogging", f"the motor turned {np.ptp(rec.theta):.2f} rev: too little for a ripple per rev")
-    x = rec.x if rec.x is not None else (rec.theta * TRAVEL_M_PER_REV if rec.theta is not None else None)
+    x = rec.position_m
     if x is None or np.ptp(x) < 0.02:
         no("position_friction", "the carriage did not travel 2 cm")
     if rec.t[-1] - rec.t[0] < 20.0:

@@ -27,7 +27,7 @@ import numpy as np
 
 from core.diagnosis import locate
 from core.diagnosis.candidates import CANDIDATES, Fitted
-from core.diagnosis.data import Recording, ms, prepare
+from core.diagnosis.data import Recording, ms, prepare, replace_u
 from core.diagnosis.nominal import DATASHEET, J_PRIME, NominalFit, correlation_samples, fit_nominal, gap_ms
 from core.trace import Trace
 
@@ -56,29 +56,24 @@ def _candidates(rec: Recording, nom: NominalFit, device: str, only=None) -> dict
     return out
 
 
-def _null_recording(rec: Recording, nom: NominalFit, seed: int = 12345) -> Recording | None:
-    """The recording's protocol re-simulated with the re-identified nominal model and the
-    logger's noise: what the data would look like if nothing were missing."""
+def _nominal_run(rec: Recording, nom: NominalFit) -> Trace | None:
+    """The recording's protocol re-simulated, noise-free, with the re-identified nominal model."""
     if rec.protocol is None:
         return None
-    from core.friction import Tustin
+    from core.diagnosis.closedloop import nominal_unit
     from core.recording.record import record
-    from core.standin import Standin
 
-    fr = Tustin(
-        F_S_A=max(nom.F_S_A, nom.F_C_A + 1e-6),
-        F_C_A=max(nom.F_C_A, 1e-6),
-        omega_s_rps=nom.omega_s_rps,
-        F_v_A_per_rps=max(nom.F_v_A_per_rps, 0.0),
-    )
-    sd = Standin(effects=(), friction=fr, name="null")
-    tr = record(rec.protocol, sd, seed=seed, rate_hz=rec.rate_hz)
-    return prepare(
-        Trace(
-            {k: tr[k] for k in tr.signals if k in ("t", "u", "omega", "theta", "x", "i") and rec.has(k)},
-            {"protocol": rec.protocol},
-        )
-    )
+    return record(rec.protocol, nominal_unit(nom), rate_hz=rec.rate_hz)
+
+
+def _null_recording(rec: Recording, run: Trace, seed: int = 12345) -> Recording:
+    """``run`` with the logger's noise: what the data would look like if nothing were missing."""
+    from core.recording.record import add_logger_noise
+    from core.standin import LoggerNoise
+
+    cols = add_logger_noise(dict(run.signals), LoggerNoise(), seed)
+    keep = {k: v for k, v in cols.items() if k in ("t", "u", "omega", "theta", "x", "i") and rec.has(k)}
+    return prepare(Trace(keep, {"protocol": rec.protocol}))
 
 
 def _surrogate_floor(rec: Recording, f: Fitted, nom_u: np.ndarray) -> tuple[float, float]:
@@ -196,7 +191,8 @@ def diagnose(
     say(0.15, "fitting the candidates")
     cands = _candidates(rec, nom, device)
     say(0.45, "measuring the noise floor on a null recording")
-    null = _null_recording(rec, nom)
+    run = _nominal_run(rec, nom)
+    null = None if run is None else _null_recording(rec, run)
     floors: dict[str, tuple[float, float]] = {}
     if null is not None:
         nom0 = fit_nominal(null, null.fit)
@@ -292,7 +288,7 @@ def diagnose(
         say(0.85, "re-simulating the closed loop")
         from core.diagnosis.closedloop import closed_loop_check
 
-        doc["closed_loop"] = closed_loop_check(rec, nom, [f for f, _, _ in found])
+        doc["closed_loop"] = closed_loop_check(rec, nom, [f for f, _, _ in found], before=run)
     else:
         doc["closed_loop"] = None
     series = None
@@ -312,10 +308,3 @@ def diagnose(
     if series is not None:
         doc["_series"] = series
     return doc
-
-
-def replace_u(rec: Recording, u: np.ndarray, known: np.ndarray | None = None) -> Recording:
-    """The same recording with another u (and the regressors of an effect already found)."""
-    return Recording(
-        rec.t, u, rec.omega, rec.theta, rec.x, rec.i, rec.omega_ref, rec.meta, rec.rate_hz, rec.source_rate_hz, known
-    )  # fmt: skip

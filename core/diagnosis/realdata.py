@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize, signal
 
+from core.diagnosis.nominal import lstsq
 from core.errors import DataError
 
 EMPS_COLUMNS = ("t_s", "q_ref_m", "q_meas_m", "u_cmd_V", "force_N")
@@ -218,11 +219,11 @@ class LinearFit:
 def _ols(name, param_names, columns, reg: EmpsRegressors, hyper=None) -> LinearFit:
     X = reg.decimate(np.column_stack(columns(reg.fast)))
     y = reg.force_N
-    theta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    theta, cov, _ = lstsq(X, y)
     e = y - X @ theta
     n, p = X.shape
     s2 = float(e @ e) / (n - p)
-    std = np.sqrt(np.diag(s2 * np.linalg.inv(X.T @ X)))
+    std = np.sqrt(np.diag(cov))
     rel = float(np.linalg.norm(e) / np.linalg.norm(y))
     cond = float(np.linalg.cond(X))
     return LinearFit(name, tuple(param_names), theta, std, columns, dict(hyper or {}), cond, rel, math.sqrt(s2))
@@ -474,11 +475,8 @@ def diagnose_emps(est_path, validate_path=None) -> dict:
 
 def _line_fit(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """OLS of y = a + b*x: (a, b), their standard deviations, rms residual."""
-    X = np.column_stack([np.ones_like(x), x])
-    th, *_ = np.linalg.lstsq(X, y, rcond=None)
-    e = y - X @ th
-    s2 = float(e @ e) / max(len(y) - 2, 1)
-    return th, np.sqrt(np.diag(s2 * np.linalg.inv(X.T @ X))), float(np.sqrt(np.mean(e**2)))
+    th, cov, ms_e = lstsq(np.column_stack([np.ones_like(x), x]), y)
+    return th, np.sqrt(np.diag(cov)), math.sqrt(ms_e)
 
 
 def _step_time_constant(t_s: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
@@ -642,14 +640,12 @@ def diagnose_rack_pinion(folder, v_min_m_per_s: float = 0.05) -> dict:
         m = v > v_min
         cols = [np.ones(m.sum()), v[m]] + ([acc[m]] if mass is None else [])
         y = force[m] - (0.0 if mass is None else mass * acc[m])
-        X = np.column_stack(cols)
-        th, *_ = np.linalg.lstsq(X, y, rcond=None)
-        e = y - X @ th
-        sd = np.sqrt(np.diag(float(e @ e) / (len(y) - X.shape[1]) * np.linalg.inv(X.T @ X)))
+        th, cov, ms_e = lstsq(np.column_stack(cols), y)
+        sd = np.sqrt(np.diag(cov))
         keys = ["Fc_N", "Fv_Nspm"] + (["m_kg"] if mass is None else [])
         out = {k: float(x) for k, x in zip(keys, th, strict=True)}
         out |= {k + "_std": float(s) for k, s in zip(keys, sd, strict=True)}
-        out |= {"rms_residual_N": float(np.sqrt(np.mean(e**2))), "n_samples": int(m.sum())}
+        out |= {"rms_residual_N": math.sqrt(ms_e), "n_samples": int(m.sum())}
         return out
 
     free = fit(v_min_m_per_s)

@@ -32,26 +32,22 @@ class IntervalMeans:
         self.ratio = rate_hz / LOOP_RATE_HZ
         self.names = names
         self.k = 0
-        self.sums: dict[str, list[np.ndarray]] = {n: [] for n in names}
-        self.counts: list[np.ndarray] = []
+        self.sums: dict[str, list[tuple[int, np.ndarray]]] = {n: [] for n in names}
+        self.counts: list[tuple[int, np.ndarray]] = []
 
     def add(self, tr: Trace) -> None:
         n = len(tr)
         b = np.floor((self.k + np.arange(n)) * self.ratio + 1e-9).astype(np.int64)
-        cnt = np.bincount(b - b[0])
-        self.counts.append(_pad_at(cnt, int(b[0])))
+        start = int(b[0])
+        self.counts.append((start, np.bincount(b - start)))
         for name in self.names:
-            self.sums[name].append(_pad_at(np.bincount(b - b[0], weights=tr[name]), int(b[0])))
+            self.sums[name].append((start, np.bincount(b - start, weights=tr[name])))
         self.k += n
 
     def result(self) -> dict[str, np.ndarray]:
         cnt = _merge(self.counts)
         keep = cnt > 0
         return {n: _merge(self.sums[n])[keep] / cnt[keep] for n in self.names}
-
-
-def _pad_at(a: np.ndarray, start: int) -> tuple[int, np.ndarray]:
-    return start, a
 
 
 def _merge(parts: list[tuple[int, np.ndarray]]) -> np.ndarray:
@@ -83,17 +79,9 @@ def record(
             means.add(tr)
             bar.update(len(tr))
     cols = means.result()
-    rng = np.random.default_rng(None if seed is None else [seed, 1])
     if standin is not None:
-        noise = standin.noise
-        n = len(cols["t"])
-        cols["omega"] = cols["omega"] + rng.normal(0.0, noise.omega_rps, n) if noise.omega_rps else cols["omega"]
-        sx = noise.x_m
         vs = standin.effect("velocity_sensing")
-        if vs is not None:
-            sx = float(np.hypot(sx, vs.pot_noise_m))
-        cols["x"] = cols["x"] + rng.normal(0.0, sx, n) if sx else cols["x"]
-        cols["i"] = cols["i"] + rng.normal(0.0, noise.i_A, n) if noise.i_A else cols["i"]
+        cols = add_logger_noise(cols, standin.noise, seed, 0.0 if vs is None else vs.pot_noise_m)
     meta: dict = {"source": "stand-in" if standin is not None else "sim", "protocol": protocol}
     if label:
         meta["effects"] = standin.describe()["effects"] if standin is not None else {}
@@ -102,11 +90,22 @@ def record(
             meta["scenario"] = standin.name
         if seed is not None:
             meta["seed"] = seed
-    if protocol == "gap-probe":
-        meta_phases = {name: [round(a, 6), round(b, 6)] for name, a, b in GAP_PROBE.phases()}
-        if label:
-            meta["phases"] = meta_phases
+    if label and protocol == "gap-probe":
+        meta["phases"] = {name: [round(a, 6), round(b, 6)] for name, a, b in GAP_PROBE.phases()}
     return Trace(cols, meta)
+
+
+def add_logger_noise(cols: dict, noise, seed: int | None, pot_noise_m: float = 0.0) -> dict:
+    """The logger's channel noise (``noise``: a LoggerNoise) on omega, x and i, drawn from
+    ``seed``; ``pot_noise_m`` [m] is the potentiometer's own, added to x's."""
+    rng = np.random.default_rng(None if seed is None else [seed, 1])
+    out = dict(cols)
+    n = len(out["t"])
+    sx = float(np.hypot(noise.x_m, pot_noise_m))
+    for name, sigma in (("omega", noise.omega_rps), ("x", sx), ("i", noise.i_A)):
+        if sigma:
+            out[name] = out[name] + rng.normal(0.0, sigma, n)
+    return out
 
 
 def write_recording(trace: Trace, path: str | Path) -> Path:

@@ -22,10 +22,10 @@ import math
 
 from numba import njit
 
-from core.loop import controller_step
+from core.loop import controller_step, registers
 from core.network.model import f_hat
 from core.reference import SINE_RESYNC_STEPS, reference_step
-from core.rig import _gauss, rig_step
+from core.rig import _gauss, friction_A, rig_step
 
 # flags
 F_LUGRE, F_POSITION, F_COGGING, F_TWO_MASS, F_BACKLASH, F_LAG, F_SENSING, F_DELAY, F_DRIFT = (1 << i for i in range(9))
@@ -153,12 +153,7 @@ def effective_fp(fp, flags, ep, x, t):
 def standin_friction_A(omega, x, t, fp, flags, ep):
     """Static friction [A] at velocity ``omega`` [rps], position ``x`` [m], time ``t`` [s]: the
     stand-in's curve outside the Karnopp band (for the energy tests and plots)."""
-    f = effective_fp(fp, flags, ep, x, t)
-    if omega > 0.0:
-        return f[1] + (f[0] - f[1]) * _gauss(omega / f[2]) + f[3] * omega
-    if omega < 0.0:
-        return -(f[5] + (f[4] - f[5]) * _gauss(omega / f[6])) + f[7] * omega
-    return 0.0
+    return friction_A(omega, effective_fp(fp, flags, ep, x, t))
 
 
 @njit(cache=True)
@@ -189,12 +184,7 @@ def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, r
     Rows of ``out``: the sensed angle [rev] and velocity [rps], u [A], F_hat [A], friction [A],
     omega_ref [rps], theta_ref [rev], current [A], carriage angle [rev], motor angle [rev] and
     velocity [rps] (true)."""
-    plant = (plant[0], plant[1], plant[2], plant[3])
-    fp = (fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7])
-    cp = (cp[0], cp[1], cp[2], cp[3], cp[4], cp[5], cp[6])
-    W1 = ((W1[0, 0], W1[0, 1]), (W1[1, 0], W1[1, 1]), (W1[2, 0], W1[2, 1]))
-    W2 = (W2[0], W2[1], W2[2])
-    rp = (rp[0], rp[1], rp[2], rp[3])
+    plant, fp, cp, W1, W2, rp = registers(plant, fp, cp, W1, W2, rp)
     dt = plant[0]
     n_sub = int(ep[E_NSUB])
     h = dt / n_sub
