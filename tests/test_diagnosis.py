@@ -47,9 +47,14 @@ def test_nominal_refit_finds_the_units_spread_not_an_effect(null_probe):
     for name in ("F_C_A", "F_v_A_per_rps"):
         got, want = getattr(nom, name), getattr(truth, name)
         assert abs(got - want) < max(4 * nom.std[name], 0.01 * want), name
-    # F_S is the curve's value at rest, extrapolated from |omega| >= 0.02 rps where breakaway
-    # transients sit on it: biased by a few per cent, more than its statistical uncertainty
-    assert pytest.approx(truth.F_S_A, rel=0.06) == nom.F_S_A
+    # F_S and omega_s are weakly identified: the metric's samples start at 0.25 rps and the
+    # probe's slowest hold is 0.5 rps, where the Stribeck term is 8 % of its value at rest. The
+    # curve over the speeds the data hold is what is identified; F_S comes out a few per cent off.
+    w = np.array([0.3, 0.5, 1.0, 2.0, 5.0, 10.0])
+    want = truth.F_C_A + (truth.F_S_A - truth.F_C_A) * np.exp(-((w / truth.omega_s_rps) ** 2)) + truth.F_v_A_per_rps * w
+    got = nom.predict(w, np.zeros_like(w)) - nom.offset_A
+    assert np.all(np.abs(got / want - 1.0) < 0.03), got / want - 1.0
+    assert pytest.approx(truth.F_S_A, rel=0.10) == nom.F_S_A
     assert abs(nom.offset_A) < 1e-3
     # the re-identified model closes most of the datasheet's gap on a unit with spread
     assert gap_ms(rec, nom.predict(rec.omega, rec.domega)) < 0.2 * gap_ms(rec, DATASHEET.predict(rec.omega, rec.domega))
@@ -57,7 +62,11 @@ def test_nominal_refit_finds_the_units_spread_not_an_effect(null_probe):
 
 def test_standstill_is_excluded_and_counted(null_probe):
     rec = prepare(null_probe)
-    assert np.all(np.abs(rec.omega[~rec.moving]) < STANDSTILL_RPS)
+    slow = np.abs(rec.omega) < STANDSTILL_RPS
+    assert not np.any(rec.moving & slow)
+    # what else is left out lies next to a standstill sample (its central difference straddles it)
+    near = slow | np.roll(slow, 1) | np.roll(slow, -1)
+    assert np.all(near[~rec.moving])
     assert 0.01 < np.mean(~rec.moving) < 0.5
     assert 0.4 < np.mean(rec.fit) < 0.6  # alternate segments
 
@@ -171,5 +180,6 @@ def test_withheld_effect_benchmark_small_seeded_run():
     results = [run_case(c) for c in pick]
     s = summarize(results)
     assert s["null_false_positive_rate"] == 0.0
-    assert s["top1_accuracy"] >= 2 / 3
+    assert s["top1_accuracy"] == 1.0
+    assert s["median_heldout_shrink"] > 0.6
     assert s["confusion"]["none"]["none"] == 1

@@ -2,14 +2,16 @@
 
 Stand-in gap probes (and some plain tracking runs) for the null case, for each catalogue
 effect alone at random magnitudes within the datasheet's ranges, and for a few pairs, each
-with logger noise and a unit spread drawn from its seed. The diagnosis sees only the
-recording (metadata: source and protocol). The diagnosis' thresholds were set on seed
+with logger noise and a unit spread drawn from its seed (a friction bump on a tracking run is
+centred in the part of the stroke tracking visits). The diagnosis sees only the recording
+(metadata: source and protocol). The diagnosis' thresholds were set on seed
 TUNING_SEED; report on other seeds.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 from tqdm import tqdm
@@ -37,6 +39,17 @@ PAIRS = (
 TRACKING_EFFECTS = ("cogging", "position_friction", "payload", "dynamic_friction", "current_lag", "thermal_drift")
 """effects recorded under the tracking protocol too (the PID with the simulation gains; with
 the two-mass effects, velocity sensing or a delay it chatters at the loop's Nyquist rate)"""
+TRACKING_BUMP_CENTRE_M = (0.01, 0.04)
+"""a friction bump on a tracking run is centred here [m]: tracking visits 0-5 cm of the stroke
+(the datasheet's 1-11 cm is the part the gap probe visits); elsewhere the recording would not
+hold the effect at all"""
+
+
+def _tracking_draw(name: str, rng: np.random.Generator):
+    e = CATALOGUE[name].draw(rng)
+    if name == "position_friction" and e.shape == "bump":
+        e = replace(e, center_m=float(rng.uniform(*TRACKING_BUMP_CENTRE_M)))
+    return e
 
 
 def plan(seed: int, cases: int) -> list[dict]:
@@ -53,7 +66,7 @@ def plan(seed: int, cases: int) -> list[dict]:
         out.append({"kind": "pair", "protocol": "gap-probe", "effects": pair, "seed": int(rng.integers(2**31))})
     out.append({"kind": "null", "protocol": "tracking", "effects": [], "seed": int(rng.integers(2**31))})
     for name in TRACKING_EFFECTS[: max(2, cases * 2)]:
-        out.append({"kind": "single", "protocol": "tracking", "effects": [CATALOGUE[name].draw(rng)], "truth": name,
+        out.append({"kind": "single", "protocol": "tracking", "effects": [_tracking_draw(name, rng)], "truth": name,
                     "seed": int(rng.integers(2**31))})  # fmt: skip
     return out
 

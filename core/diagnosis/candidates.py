@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from numba import njit
 
+from core.diagnosis import data
 from core.diagnosis.data import TRAVEL_M_PER_REV, Recording, ms
 from core.diagnosis.nominal import J_PRIME, NominalFit, friction_columns
 from core.params import NOMINAL_RIG
@@ -77,6 +78,11 @@ def _heldout_ms(r: np.ndarray, sel: np.ndarray) -> float:
     return ms(r[sel])
 
 
+def _u_ms(rec: Recording, r: np.ndarray, sel: np.ndarray) -> float:
+    """Held-out MS of a current residual as the gap metric takes it (low-passed) [A^2]."""
+    return ms(data.metric_residual(rec, r)[sel])
+
+
 def _scan(X: np.ndarray, ch: Channel, rec: Recording, device: str) -> tuple[int, np.ndarray, np.ndarray]:
     """Best grid point by MS on the fitting part: (index, coefficients, prediction)."""
     coef, pred = batched_lstsq(X, ch.y, rec.fit & ch.sel, device)
@@ -117,8 +123,8 @@ def _u_fitted(name, rec, nom, extra_cols, params_of, n_params, device, base=None
         "u",
         params_of(k, coef),
         n_params,
-        _heldout_ms(ch.y - base_pred, held),
-        _heldout_ms(ch.y - pred, held),
+        _u_ms(rec, ch.y - base_pred, held),
+        _u_ms(rec, ch.y - pred, held),
         u_hat,
         {"grid_index": k, "correction": correction, "columns": extra_cols[k]},
     )
@@ -164,7 +170,7 @@ def cand_direction_asymmetry(rec, nom, device="cpu"):
     sym = base_design(rec, nom)
     sym = np.delete(sym, 3, axis=1)
     pred = batched_lstsq(sym[None], ch.y, rec.fit & ch.sel, device)[1][0]
-    f.channel_before = _heldout_ms(ch.y - pred, ~rec.fit & ch.sel)
+    f.channel_before = _u_ms(rec, ch.y - pred, ~rec.fit & ch.sel)
     return f
 
 
@@ -208,29 +214,37 @@ def cand_position_friction(rec, nom, device="cpu"):
 
 
 def cand_cogging(rec, nom, device="cpu"):
+    """A ripple sin/cos(2 pi n theta) per motor rev. Its apparent amplitude and phase may change
+    with the ripple's frequency n*omega (the 1 kHz inverse dynamics delays and attenuates a
+    ripple that lasts a few samples), so the columns come again times p = n*omega*dt and p^2."""
     if rec.theta is None:
         return None
     ns = np.arange(1, 41)
     ph = 2 * np.pi * ns[:, None] * rec.theta[None, :]
-    extra = np.stack([np.sin(ph), np.cos(ph)], axis=2)
+    p = ns[:, None] * rec.omega[None, :] * rec.dt_s
+    s, c = np.sin(ph), np.cos(ph)
+    extra = np.stack([s, c, s * p, c * p, s * p * p, c * p * p], axis=2)
 
-    def params(k, c):
-        a, b = c[-2], c[-1]  # u ~ a sin + b cos = A sin(2 pi n theta + phase)
+    def params(k, coef):
+        a, b = coef[-6], coef[-5]  # u ~ a sin + b cos = A sin(2 pi n theta + phase), at low speed
         return {"amplitude_A": float(math.hypot(a, b)), "per_rev": int(ns[k]), "phase_rad": float(math.atan2(b, a))}
 
-    return _u_fitted("cogging", rec, nom, extra, params, 3, device)
+    return _u_fitted("cogging", rec, nom, extra, params, 7, device)
 
 
 def cand_thermal_drift(rec, nom, device="cpu"):
-    tt = (rec.t - rec.t[0]) / 60.0
-    extra = (rec.omega * tt)[None, :, None]
+    """Viscous friction relaxing from a cold start: F_v(t) = F_v0 - a*(1 - exp(-t/tau)), tau
+    scanned from 20 s to 2000 s (a long tau is a linear drift)."""
+    tt = rec.t - rec.t[0]
+    taus = np.geomspace(20.0, 2000.0, 30)
+    extra = np.stack([rec.omega * (np.exp(-tt / tau) - 1.0) for tau in taus])[:, :, None]
 
     def params(k, c):
-        fv, slope = c[2], c[-1]  # F_v(t) = fv + slope * t/60
-        fall = float(-slope / fv) if fv > 0 else float("nan")
-        return {"fall_per_min": fall, "F_v0_A_per_rps": float(fv)}
+        fv, a = c[2], c[-1]  # F_v(t) = fv + a*(exp(-t/tau) - 1)
+        fall = float(a * (1.0 - math.exp(-60.0 / taus[k])) / fv) if fv > 0 else float("nan")
+        return {"fall_per_min": fall, "F_v0_A_per_rps": float(fv), "tau_s": float(taus[k])}
 
-    return _u_fitted("thermal_drift", rec, nom, extra, params, 1, device)
+    return _u_fitted("thermal_drift", rec, nom, extra, params, 2, device)
 
 
 @njit(cache=True)
@@ -267,7 +281,7 @@ def cand_dynamic_friction(rec, nom, device="cpu"):
     # "before" is the static model, fitted the same way
     ch = u_channel(rec)
     base_pred = batched_lstsq(base_design(rec, nom)[None], ch.y, rec.fit & ch.sel, device)[1][0]
-    f.channel_before = _heldout_ms(ch.y - base_pred, ~rec.fit & ch.sel)
+    f.channel_before = _u_ms(rec, ch.y - base_pred, ~rec.fit & ch.sel)
     return f
 
 
@@ -315,7 +329,7 @@ def _transfer(u: np.ndarray, y: np.ndarray, mask: np.ndarray, fs: float, nper: i
     return f, H, coh
 
 
-def _i_candidate(name, rec, nom, grid, model, param_of, i_of_u):
+def _i_candidate(name, rec, nom, grid, model, param_of, i_of_u, device="cpu"):
     """Fit a transfer ``model(f, g)`` from command to measured current in the frequency
     domain (fit segments), score it on the held-out segments' transfer (coherence-weighted
     squared error; "before" is the ideal amplifier, H = 1)."""
@@ -340,7 +354,7 @@ def _i_candidate(name, rec, nom, grid, model, param_of, i_of_u):
         after = before
     i_g = i_of_u(g)
     extra = {"T_s": g, "correction": rec.u - i_g, "joint_tau_s": tau_j, "joint_delay_s": T_j}
-    return Fitted(name, "i", param_of(g), 1, before, after, _u_hat_amplifier(rec, nom, i_g), extra)
+    return Fitted(name, "i", param_of(g), 1, before, after, _u_hat_amplifier(rec, nom, i_g, device), extra)
 
 
 JOINT_DELAY_MIN_S = 5e-5
@@ -361,10 +375,13 @@ def _joint_amplifier(f: np.ndarray, H: np.ndarray, w: np.ndarray) -> tuple[float
     return float(taus[a]), float(Ts[b])
 
 
-def _u_hat_amplifier(rec, nom, i_of_u: np.ndarray) -> np.ndarray:
+def _u_hat_amplifier(rec, nom, i_of_u: np.ndarray, device: str = "cpu") -> np.ndarray:
     """u_hat with an amplifier model A between command and current: the inverse dynamics
-    predicts the current, so u_hat = i_hat + (u - A(u)); u - u_hat = A(u) - i_hat."""
-    return nom.predict(rec.omega, rec.domega) + (rec.u - i_of_u)
+    (friction refitted) predicts the current, so u_hat = i_hat + (u - A(u)) and
+    u - u_hat = A(u) - i_hat."""
+    y = i_of_u - J_PRIME * rec.domega
+    _, pred = batched_lstsq(base_design(rec, nom)[None], y, rec.fit & rec.moving, device)
+    return rec.u - (y - pred[0])
 
 
 LAG_MIN_S = 5e-4
@@ -382,6 +399,7 @@ def cand_current_lag(rec, nom, device="cpu"):
         lambda f, tau: 1.0 / (1.0 + 2j * np.pi * f * tau),
         lambda T: {"tau_ms": T * 1e3},
         lambda T: _lowpass(rec.u, 1 - math.exp(-rec.dt_s / T)),
+        device,
     )
 
 
@@ -395,6 +413,7 @@ def cand_time_delay(rec, nom, device="cpu"):
         lambda f, T: np.exp(-2j * np.pi * f * T),
         lambda T: {"samples": round(T / NOMINAL_RIG.dt_s), "delay_ms": T * 1e3},
         lambda T: _shift(rec.u, T, rec.dt_s),
+        device,
     )
 
 
@@ -418,7 +437,7 @@ def cand_velocity_sensing(rec, nom, device="cpu"):
     tau = float(taus[k])
     w_true = _smooth(wt, 5)
     dw_true = np.gradient(w_true, rec.t)
-    ch = Channel("u", rec.u - J_PRIME * dw_true, np.abs(w_true) >= 0.02)
+    ch = Channel("u", rec.u - J_PRIME * dw_true, np.abs(w_true) >= data.STANDSTILL_RPS)
     X = friction_columns(w_true, nom.omega_s_rps)[None]
     _, pred = batched_lstsq(X, ch.y, rec.fit & ch.sel, device)
     u_hat = J_PRIME * dw_true + pred[0]

@@ -20,9 +20,19 @@ OPTIONAL = ("theta", "x", "i", "omega_ref")
 WORK_RATE_HZ = 1000.0
 """the diagnosis works at 1 kHz: recordings at a multiple of it are averaged down"""
 MIN_DURATION_S = 5.0
-STANDSTILL_RPS = 0.02
-"""|omega| below this is standstill: 4 sigma of the logger's velocity noise; the sign of
-friction is unknown there, so those samples are left out of the current metric (and counted)"""
+STANDSTILL_RPS = 0.25
+"""|omega| below this is standstill [rps]. The rig's Karnopp integration (Euler steps of
+0.1 ms, J' = 5e-5 A per rps/s) moves the velocity by up to h*F_S/J' = 0.22 rps in one step, so
+near a stop the velocity chatters across zero and a 1 kHz sample below this holds both signs
+of friction (the logger's velocity noise, 0.005 rps, is far below it). The sign of friction
+is unknown there: those samples are left out of the current metric, and counted."""
+STANDSTILL_GUARD = 1
+"""... and so are this many samples either side of a standstill sample: their
+central-difference acceleration straddles the stop"""
+METRIC_LOWPASS_HZ = 150.0
+"""the current residual is low-passed here (zero-phase) before its mean square is taken [Hz]:
+three times the gap probe's top frequency; above it the logger's velocity noise, differentiated
+into the acceleration (its power rises as f^2), is most of the residual"""
 SEGMENT_S = 1.0
 """fit / held-out parts alternate in segments of this length [s]"""
 
@@ -73,7 +83,11 @@ class Recording:
 
     def __post_init__(self) -> None:
         self.domega = np.gradient(self.omega, self.t)
-        self.moving = np.abs(self.omega) >= STANDSTILL_RPS
+        still = np.abs(self.omega) < STANDSTILL_RPS
+        if STANDSTILL_GUARD:
+            k = np.ones(2 * STANDSTILL_GUARD + 1)
+            still = np.convolve(still.astype(float), k, mode="same") > 0
+        self.moving = ~still
         seg = np.floor((self.t - self.t[0]) / SEGMENT_S).astype(int)
         self.fit = seg % 2 == 0
 
@@ -153,6 +167,18 @@ def prepare(tr: Trace) -> Recording:
         rate_hz=work,
         source_rate_hz=rate,
     )
+
+
+def metric_residual(rec: Recording, r: np.ndarray) -> np.ndarray:
+    """The current residual ``r`` [A] as the metric sees it: zero at standstill, low-passed at
+    METRIC_LOWPASS_HZ (4th-order Butterworth, forwards and backwards)."""
+    from scipy import signal
+
+    v = np.where(rec.moving, r, 0.0)
+    if len(v) < 30 or rec.rate_hz <= 2.0 * METRIC_LOWPASS_HZ:
+        return v
+    sos = signal.butter(4, METRIC_LOWPASS_HZ, fs=rec.rate_hz, output="sos")
+    return signal.sosfiltfilt(sos, v)
 
 
 def ms(r: np.ndarray) -> float:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.diagnosis import data
 from core.diagnosis.data import Recording, ms
 from core.params import NOMINAL_FRICTION, NOMINAL_RIG
 
@@ -71,6 +72,7 @@ class NominalFit:
             "J_prime_A_per_rps2": J_PRIME,
             "J_prime_free_A_per_rps2": self.J_prime_free_A_per_rps2,
             "J_prime_free_std": self.J_prime_free_std,
+            "fitted_above_rps": data.STANDSTILL_RPS,
         }
 
 
@@ -107,7 +109,7 @@ def fit_nominal(rec: Recording, sel: np.ndarray, omega: np.ndarray | None = None
     """Re-identify F_S, F_C, omega_s, F_v and the offset on the samples ``sel``."""
     w = rec.omega if omega is None else omega
     dw = rec.domega if omega is None else np.gradient(w, rec.t)
-    m = sel & (np.abs(w) >= 0.02)
+    m = sel & (np.abs(w) >= data.STANDSTILL_RPS)
     wm, y = w[m], rec.u[m] - J_PRIME * dw[m]
     grid = np.geomspace(0.03, 3.0, 25)
     k = int(np.argmin([_vp_ms(g, wm, y) for g in grid]))
@@ -154,6 +156,7 @@ def fit_nominal(rec: Recording, sel: np.ndarray, omega: np.ndarray | None = None
 
 
 def gap_ms(rec: Recording, u_hat: np.ndarray, held_out: bool = True) -> float:
-    """The gap metric: mean square of u - u_hat [A^2] over the moving, held-out samples."""
+    """The gap metric: mean square of u - u_hat [A^2] (low-passed, :func:`data.metric_residual`)
+    over the moving, held-out samples."""
     sel = rec.moving & (~rec.fit if held_out else rec.fit)
-    return ms((rec.u - u_hat)[sel])
+    return ms(data.metric_residual(rec, rec.u - u_hat)[sel])

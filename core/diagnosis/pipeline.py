@@ -27,7 +27,7 @@ import numpy as np
 
 from core.diagnosis import locate
 from core.diagnosis.candidates import CANDIDATES, Fitted
-from core.diagnosis.data import Recording, ms, prepare, replace_u
+from core.diagnosis.data import METRIC_LOWPASS_HZ, Recording, metric_residual, ms, prepare, replace_u
 from core.diagnosis.nominal import DATASHEET, J_PRIME, NominalFit, correlation_samples, fit_nominal, gap_ms
 from core.trace import Trace
 
@@ -41,6 +41,12 @@ PARAM_PENALTY = 0.01
 """score penalty per fitted parameter, for choosing between candidates that explain as much"""
 TIE = 0.02
 """scores this close count as a tie (see _top)"""
+SECOND_TOLERANCE = 0.01
+"""a second effect on another channel than the first, significant there, may leave the common
+metric up to this fraction of the gap before worse than the first effect alone: its evidence
+can lie in what the first one's u model already carries (a string's stretch carries the
+friction, so a direction asymmetry beside it shows in the Coulomb offset, not in the current
+residual)"""
 HORIZON_S = 0.02
 """the short-horizon velocity prediction [s]"""
 
@@ -80,9 +86,7 @@ def _surrogate_floor(rec: Recording, f: Fitted, nom_u: np.ndarray) -> tuple[floa
     """Without a protocol: the candidate's u correction shifted by ~1/3 of the record."""
     shift = rec.n // 3
     corr = np.roll(f.u_hat - nom_u, shift)
-    sel = rec.moving & ~rec.fit
-    before = ms((rec.u - nom_u)[sel])
-    return before, ms((rec.u - nom_u - corr)[sel])
+    return gap_ms(rec, nom_u), gap_ms(rec, nom_u + corr)
 
 
 def _score(f: Fitted, floor: tuple[float, float] | None, n_eff: float, shrink: float) -> dict:
@@ -237,21 +241,27 @@ def diagnose(
                 sh2 = 1.0 - gap_ms(rec, f2u) / ms_nom
                 cand = (replace(f, u_hat=f2u), sc, sh2)
             gain = ms1 - gap_ms(rec, cand[0].u_hat)
-            if cand[1]["significant"] and gain > 0 and (best2 is None or cand[1]["score"] > best2[1]["score"]):
+            # on the first one's channel a second effect must close more; elsewhere it must not
+            # open the gap again (see SECOND_TOLERANCE)
+            slack = 0.0 if f.channel == f1.channel else SECOND_TOLERANCE * ms_nom
+            if cand[1]["significant"] and gain > -slack and (best2 is None or cand[1]["score"] > best2[1]["score"]):
                 best2 = cand
         if best2 is not None:
             found.append(best2)
     u_after = found[-1][0].u_hat if found else u_nom  # the last one found carries the ones before
     ms_after = gap_ms(rec, u_after)
     say(0.8, "locating the gap")
-    where = locate.locations(rec, rec.u - u_nom)
-    where_after = locate.locations(rec, rec.u - u_after)
+    where = locate.locations(rec, metric_residual(rec, rec.u - u_nom))
+    where_after = locate.locations(rec, metric_residual(rec, rec.u - u_after))
     doc = {
         "top_effect": found[0][0].name if found else None,
         "found": [f.name for f, _, _ in found],
         "effects": [{"name": f.name, "params": f.params, "heldout_shrink": shrink, **sc} for f, sc, shrink in scored],
         "gap": {
-            "metric": "mean square of the current residual u - u_hat over held-out moving samples [A^2]",
+            "metric": (
+                f"mean square of the current residual u - u_hat, low-passed at {METRIC_LOWPASS_HZ:g} Hz,"
+                " over held-out moving samples [A^2]"
+            ),
             "datasheet": ms_ds,
             "before": ms_nom,
             "after": ms_after,
