@@ -720,7 +720,7 @@ class Panel:
         lines = [
             f"top effect: {top}" + (f" - found: {', '.join(doc['found'])}" if doc.get("found") else ""),
             "",
-            "| gap (MS of u - u_hat, held-out) [A^2] | |\n|---|---|",
+            f"| gap: {g.get('metric', '')} | |\n|---|---|",
             f"| datasheet model | {_fmt(g.get('datasheet'))} |",
             f"| re-identified (before) | {_fmt(g.get('before'))} |",
             f"| with the found effect(s) (after) | {_fmt(g.get('after'))} |",

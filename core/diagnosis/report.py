@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from core.diagnosis.data import METRIC_LOWPASS_HZ
+
 
 def _f(v, fmt="{:.3g}"):
     return "-" if v is None else fmt.format(v)
@@ -20,7 +22,8 @@ def format_diagnosis(d: dict) -> str:
     lines = [
         f"recording: {d['recording']['samples']} samples, {d['recording']['duration_s']:.1f} s at "
         f"{d['recording']['rate_hz']:.0f} Hz, protocol {d['recording']['protocol'] or '-'}",
-        f"gap (MS of u - u_hat, held-out, moving samples) [A^2]: datasheet {_f(g['datasheet'])}, "
+        f"gap (MS of u - u_hat low-passed at {METRIC_LOWPASS_HZ:g} Hz, held-out, moving samples) [A^2]: "
+        f"datasheet {_f(g['datasheet'])}, "
         f"re-identified {_f(g['before'])}, with the effect(s) {_f(g['after'])}; "
         f"unexplained {_f(g['unexplained'], '{:.3f}')}",
         f"top effect: {d['top_effect'] or 'none (the residual is noise)'}"
