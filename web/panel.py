@@ -579,31 +579,23 @@ class Panel:
         self.diag_rank = gui.add_markdown("")
         self.diag_where = gui.add_markdown("")
         self.diag_missing = gui.add_markdown("")
-        z = np.zeros(2)
-        self.diag_residual = gui.add_uplot(
-            (z, z, z),
-            (
-                up.Series(label="t [s]"),
-                up.Series(label="u - u_nominal [A]", stroke="#d62728", width=1),
-                up.Series(label="u - u_with_effects [A]", stroke="#1f77b4", width=1),
-            ),
-            title="current residual (moving samples)",
-            aspect=1.8,
+        self.diag_residual = _plot(
+            gui,
+            "current residual (moving samples)",
+            ["u - u_nominal [A]", "u - u_with_effects [A]"],
+            ["#d62728", "#1f77b4"],
+            1.8,
+            width=1,
             visible=False,
-            scales=LIN,
         )
-        self.diag_loop = gui.add_uplot(
-            (z, z, z, z),
-            (
-                up.Series(label="t [s]"),
-                up.Series(label="recording [rps]", stroke="#333", width=1),
-                up.Series(label="sim nominal [rps]", stroke="#d62728", width=1),
-                up.Series(label="sim with effects [rps]", stroke="#1f77b4", width=1),
-            ),
-            title="closed loop: velocity",
-            aspect=1.8,
+        self.diag_loop = _plot(
+            gui,
+            "closed loop: velocity",
+            ["recording [rps]", "sim nominal [rps]", "sim with effects [rps]"],
+            ["#333", "#d62728", "#1f77b4"],
+            1.8,
+            width=1,
             visible=False,
-            scales=LIN,
         )
         self.diag_figs = gui.add_folder("Report figures", visible=False, expand_by_default=False)
 
@@ -1062,10 +1054,13 @@ def _md(v) -> str:
     return "-" if v is None else str(v).replace("|", "\\|")
 
 
-def _plot(gui, title: str, labels: list[str], colors: list[str], aspect: float):
+def _plot(
+    gui, title: str, labels: list[str], colors: list[str], aspect: float, width: float = 1.5, visible: bool = True
+):
+    """A time plot: t [s] against one line per label."""
     z = np.zeros(2)
     series = (
         up.Series(label="t [s]"),
-        *(up.Series(label=lb, stroke=c, width=1.5) for lb, c in zip(labels, colors, strict=True)),
+        *(up.Series(label=lb, stroke=c, width=width) for lb, c in zip(labels, colors, strict=True)),
     )
-    return gui.add_uplot((z, *[z for _ in labels]), series, title=title, aspect=aspect, scales=LIN)
+    return gui.add_uplot((z, *[z for _ in labels]), series, title=title, aspect=aspect, scales=LIN, visible=visible)
