@@ -199,6 +199,10 @@ def create_app(cfg: ServeConfig) -> FastAPI:
     async def post_home(request: Request) -> dict:
         return await run(request, cm.HomeOp(op="home"))
 
+    @app.post("/api/trip/ack", dependencies=auth, summary="Acknowledge the trip shown in the state (409 if none)")
+    async def ack_trip(request: Request) -> dict:
+        return await run(request, cm.AckTripOp(op="ack_trip"))
+
     @app.post("/api/training/apply", dependencies=auth, summary="Use the trained weights in the NFL network")
     async def apply_training(request: Request) -> dict:
         return await run(request, cm.ApplyTrainingOp(op="apply_training"))

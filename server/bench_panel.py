@@ -1,6 +1,7 @@
 """The panel's figures for ``stribeck bench-server``: three browsers (headless Debian
-chromium, driven by Playwright) on the Plots tab while the NFL tracks at x1: loop lateness
-p99, the page's update rate, and the time for a change in one page to show in another."""
+chromium, driven by Playwright) with the live plots shown while the NFL tracks at x1: loop
+lateness p99, the page's update rate, and the time for a change in one page to show in
+another (counted from the end of the input's hold, ``web.inputs.QUIET_S``)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,10 @@ import httpx
 import numpy as np
 
 from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
+from web.inputs import QUIET_S
 
+_KV_BOX = "xpath=//label[normalize-space()='kv [1/s]']/following::input[not(@type='hidden')][1]"
+"""the number box of the NFL's kv slider"""
 TARGETS = {"lateness_p99_ms": 2.0, "page_update_hz": 20.0, "page_to_page_ms": 100.0}
 
 _COUNT_UPDATES = """() => { window.__n = 0; window.__last = null;
@@ -59,8 +63,8 @@ def bench_panel(
                 page.get_by_text("simulated robot drive with friction").wait_for(timeout=120_000)
             if not animate_3d:
                 pages[0].get_by_label("Animate 3-D view").uncheck(timeout=60_000)
-            for page in pages:
-                page.get_by_role("tab", name="Plots").first.click(timeout=60_000)
+            for page in pages:  # the live plots have a panel of their own: make sure they show
+                page.get_by_role("tab", name="Live plots").first.wait_for(timeout=60_000)
             for page in pages:
                 page.evaluate(_COUNT_UPDATES)
             t0 = time.perf_counter()
@@ -74,11 +78,11 @@ def bench_panel(
             delays = []
             for i in range(n_changes):
                 kv = 400.0 + i
-                field = a.get_by_label("kv value")
+                field = a.locator(_KV_BOX)
                 field.fill(f"{kv:g}")
-                t1 = time.perf_counter()
+                t1 = time.perf_counter() + QUIET_S  # the page holds a value until the input is still
                 field.press("Enter")
-                target = b.get_by_label("kv value")
+                target = b.locator(_KV_BOX)
                 deadline = t1 + 30
                 while target.input_value() != f"{kv:g}":  # each look costs ~2 ms of round trip
                     if time.perf_counter() > deadline:
@@ -114,6 +118,7 @@ def format_bench_panel(d: dict) -> str:
     upd = f"{d['page_update_hz']:.1f} Hz (slowest {d['page_update_hz_min']:.1f})"
     p2p = f"{d['page_to_page_p50_ms']:.0f} ms (p50, max {d['page_to_page_max_ms']:.0f})"
     return (
-        f"panel, {d['browsers']} browsers on the Plots tab at x1 ({view}): loop lateness {lat}; page updates {upd}; "
-        f"a change in one page shows in another after {p2p}; targets met: {d['meets_targets']}"
+        f"panel, {d['browsers']} browsers with the live plots at x1 ({view}): loop lateness {lat}; page updates {upd}; "
+        f"a change in one page shows in another {p2p} after the {QUIET_S:g} s input hold; "
+        f"targets met: {d['meets_targets']}"
     )

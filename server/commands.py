@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from core.control import GAIN_RANGES, GAIN_UNITS
+from core.params import NOMINAL_RIG
 
 Finite = {"allow_inf_nan": False}
 
@@ -39,8 +40,14 @@ class GainsPatch(Strict):
     nfl: NFLGainsPatch | None = None  # type: ignore[valid-type]
 
 
-W1Value = Annotated[float, Field(ge=-1e7, le=1e7, description="input weight [1/rps]")]
-W2Value = Annotated[float, Field(ge=-1e3, le=1e3, description="output weight [A]")]
+W1_LIMIT = 1e7
+"""|W1| bound [1/rps]"""
+W2_LIMIT = 1e3
+"""|W2| bound [A]"""
+U_REF_LIMIT_A = NOMINAL_RIG.i_max_A
+"""|open-loop current reference| bound [A]: the amplifier's clamp"""
+W1Value = Annotated[float, Field(ge=-W1_LIMIT, le=W1_LIMIT, description="input weight [1/rps]")]
+W2Value = Annotated[float, Field(ge=-W2_LIMIT, le=W2_LIMIT, description="output weight [A]")]
 MaskValue = Literal[0, 1]
 
 
@@ -131,7 +138,9 @@ class ParamsPatch(Strict):
     network: NetworkPatch | None = None
     reference: Reference | None = None
     speed: Speed | None = Field(None, description="x1, x10 or as fast as possible")
-    u_ref_A: float | None = Field(None, ge=-1.5, le=1.5, description="open-loop current reference [A]")
+    u_ref_A: float | None = Field(
+        None, ge=-U_REF_LIMIT_A, le=U_REF_LIMIT_A, description="open-loop current reference [A]"
+    )
     limits: LimitsPatch | None = None
     rig: RigPatch | None = Field(None, description="switch the simulated rig, live")
 
@@ -160,6 +169,12 @@ class HomeOp(Strict):
 
 class ApplyTrainingOp(Strict):
     op: Literal["apply_training"]
+
+
+class AckTripOp(Strict):
+    """Acknowledge a trip: its banner goes; the rig stays idle."""
+
+    op: Literal["ack_trip"]
 
 
 class LoadParamsetOp(Strict):
@@ -229,7 +244,7 @@ class CancelCaptureOp(Strict):
 
 
 Command = Annotated[
-    ParamsOp | ModeOp | StopOp | HomeOp | ApplyTrainingOp | LoadParamsetOp | ArmCaptureOp | CancelCaptureOp,
+    ParamsOp | ModeOp | StopOp | HomeOp | AckTripOp | ApplyTrainingOp | LoadParamsetOp | ArmCaptureOp | CancelCaptureOp,
     Field(discriminator="op"),
 ]
 

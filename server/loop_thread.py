@@ -48,6 +48,8 @@ BLOCK_MAX_SPEED_S = 0.1
 SNAPSHOT_EVERY_S = 0.004
 """the state snapshot is rebuilt at most this often [s] (and after every command): clients
 read it at up to 60 Hz; at max speed rebuilding it every block would cost more than the loop"""
+CYCLE_HISTORY = 200
+"""cycles of RMS error the state lists (the latest)"""
 LATENESS_WINDOW = 2000
 """blocks over which lateness percentiles are taken"""
 
@@ -303,6 +305,12 @@ class LoopThread(threading.Thread):
             self._home_gen = home_procedure(self.loop, block_steps=self._block_steps())
             self._event("home")
             return None
+        if isinstance(cmd, cm.AckTripOp):
+            if self.trip is None:
+                raise CommandError("no trip to acknowledge")
+            self._event("trip_ack", reason=self.trip["reason"])
+            self.trip = None
+            return None
         if isinstance(cmd, cm.CaptureRequest):
             req = cm.CaptureRequest.model_validate(cmd.model_dump(exclude={"op"}))
             return {"id": self.capture.arm(req)}
@@ -556,6 +564,7 @@ class LoopThread(threading.Thread):
             "cycle_rms_rps": self.cycle_rms[-1] if self.cycle_rms else None,
             "mean_cycle_rms_rps": float(np.mean(self.cycle_rms)) if self.cycle_rms else None,
             "cycles": len(self.cycle_rms),
+            "cycle_rms_history_rps": self.cycle_rms[-CYCLE_HISTORY:],
             "trip": self.trip,
             "error": self.error,
             "identification": ident,

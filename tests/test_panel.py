@@ -1,63 +1,17 @@
 """The panel in a real browser: Playwright drives Debian's chromium against a served page."""
 
-import tempfile
 import time
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
-from serverutil import app_of, running_server, wait_state
-
-from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, free_port
-
-playwright = pytest.importorskip("playwright.sync_api")
-ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
-T = 30_000  # ms: generous, the page draws through a software renderer
-
-
-@pytest.fixture(scope="module")
-def browser():
-    if not Path(CHROMIUM).exists():
-        pytest.fail("Debian's chromium is not installed (apt-get install chromium)")
-    with playwright.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            tempfile.mkdtemp(),
-            executable_path=CHROMIUM,
-            args=CHROMIUM_ARGS,
-            viewport={"width": 1400, "height": 900},
-            accept_downloads=True,
-        )
-        yield ctx
-        ctx.close()
-
-
-@pytest.fixture
-def served(tmp_path):
-    with running_server(tmp_path, panel_port=free_port()) as (base, server):
-        panel = app_of(server).state.panel
-        yield base, f"http://127.0.0.1:{panel.port}", tmp_path
-
-
-def open_page(browser, url):
-    page = browser.new_page()
-    page.goto(url)
-    page.get_by_text("simulated robot drive with friction").wait_for(timeout=T)
-    return page
+from pagekit import ARTIFACTS, T, gain_box, open_page, until
+from serverutil import wait_state
 
 
 def display(page, name: str) -> str:
     return page.locator(f"[data-display='{name}']").inner_text(timeout=T)
-
-
-def until(fn, timeout_s=30.0, what="condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = fn()
-        if v:
-            return v
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_page_loads_and_is_drawn(browser, served):
@@ -75,8 +29,11 @@ def test_page_loads_and_is_drawn(browser, served):
     scene, panel = img[:, : int(w * 0.6)], img[:, int(w * 0.72) :]
     assert scene.std() > 0.02 and panel.std() > 0.02  # the 3-D canvas and the panel both drawn
     assert len(np.unique((scene * 255).astype(int).reshape(-1, 3), axis=0)) > 50
-    for tab in ("Experiment", "Gains", "Network", "Plots", "Capture", "Recordings", "Sets", "Diagnose"):
+    tabs = ("Experiment", "Gains", "Network", "Trace", "Sets", "Diagnose", "Live plots")
+    for tab in tabs:
         assert page.get_by_role("tab", name=tab).count() == 1
+    tops = {tab: page.get_by_role("tab", name=tab).bounding_box()["y"] for tab in tabs[:-1]}
+    assert len(set(tops.values())) == 1, f"the control panel's tabs wrap: {tops}"
     page.close()
 
 
@@ -96,8 +53,8 @@ def test_slider_changes_the_gain_on_the_server(browser, served):
         what="kp to reach 0.0105 on the server (five steps of 1e-4)",
     )
     kp = 0.0105
-    field = page.get_by_label("kp value")
-    until(lambda: abs(float(field.input_value()) - kp) < 1e-9, what="the number field to follow")
+    field = gain_box(page, "kp [A/rps]")
+    until(lambda: abs(float(field.input_value()) - kp) < 1e-9, what="the slider's box to follow")
     page.close()
 
 
@@ -124,7 +81,7 @@ def test_capture_from_the_page_downloads_and_views(browser, served):
     base, url, tmp = served
     httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
     page = open_page(browser, url)
-    page.get_by_role("tab", name="Capture").click()
+    page.get_by_role("tab", name="Trace").click()
     length = page.get_by_label("Length [s]")
     length.fill("0.5")
     length.press("Tab")
@@ -133,7 +90,6 @@ def test_capture_from_the_page_downloads_and_views(browser, served):
     page.get_by_role("button", name="Arm capture").click()
     st = wait_state(base, lambda s: any(c["state"] == "done" for c in s["captures"]), timeout_s=60)
     name = st["captures"][0]["recording"]
-    page.get_by_role("tab", name="Recordings").click()
     page.get_by_role("button", name="Refresh list").click()
     time.sleep(1.0)
     with page.expect_download(timeout=T) as dl:
@@ -161,11 +117,11 @@ def test_two_pages_see_each_others_changes(browser, served):
     a, b = open_page(browser, url), open_page(browser, url)
     for p in (a, b):
         p.get_by_role("tab", name="Gains").click()
-    field_a = a.get_by_label("kv value")
+    field_a = gain_box(a, "kv [1/s]")
     field_a.fill("432")
     field_a.press("Enter")
     until(lambda: httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == 432.0, what="kv on the server")
-    until(lambda: b.get_by_label("kv value").input_value() == "432", what="the other page to show kv")
+    until(lambda: gain_box(b, "kv [1/s]").input_value() == "432", what="the other page to show kv")
     a.close()
     b.close()
 
@@ -174,20 +130,22 @@ def test_out_of_range_value_is_refused_visibly(browser, served):
     base, url, _ = served
     page = open_page(browser, url)
     page.get_by_role("tab", name="Gains").click()
-    field = page.get_by_label("kv value")
+    field = gain_box(page, "kv [1/s]")
     field.fill("123456")
     field.press("Enter")
     page.get_by_text("Refused").first.wait_for(timeout=T)
-    assert "outside" in page.get_by_text("outside").first.inner_text()
+    # beside the field too, not only in viser's global corner
+    page.get_by_text("refused: nfl kv = 123456 is outside [0, 100000]; kept 500").wait_for(timeout=T)
     time.sleep(0.5)
     assert httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == 500.0
-    until(lambda: page.get_by_label("kv value").input_value() == "500", what="the field to be reset")
+    until(lambda: gain_box(page, "kv [1/s]").input_value() == "500", what="the field to be reset")
     page.close()
 
 
 def test_rig_is_switched_from_the_page(browser, served):
     base, url, _ = served
     page = open_page(browser, url)
+    page.get_by_text("Rig", exact=True).first.click()  # the folder starts closed
     # viser's text field names an id its input does not carry: find it after its label
     field = page.locator("xpath=//label[normalize-space()='Effects']/following::input[1]")
     field.fill("cogging:amplitude_A=0.02; backlash")
@@ -198,7 +156,7 @@ def test_rig_is_switched_from_the_page(browser, served):
         "effects": {"cogging": {"amplitude_A": 0.02, "per_rev": 8, "phase_rad": 0.0}, "backlash": {"gap_rev": 0.02}},
     }
     until(lambda: httpx.get(f"{base}/api/params").json()["rig"] == want, what="the rig on the server")
-    page.get_by_text("effects: cogging, backlash").wait_for(timeout=T)
+    page.get_by_text("effects: cogging, backlash").first.wait_for(timeout=T)
     field.fill("gremlins")
     field.press("Enter")
     page.get_by_role("button", name="Apply rig").click()
@@ -265,7 +223,9 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     assert rig["fidelity"] == "standin" and set(rig["effects"]) == {"cogging"}
     assert rig["effects"]["cogging"]["per_rev"] == 8
     assert rig["effects"]["cogging"]["amplitude_A"] == pytest.approx(0.02, rel=0.25)
+    page.get_by_text("rig: standin - effects: cogging").first.wait_for(timeout=T)  # in the header
     page.get_by_role("tab", name="Experiment").click()
+    page.get_by_text("Rig", exact=True).first.click()
     page.get_by_text("effects: cogging").first.wait_for(timeout=T)
     print(f"diagnosis in the page: {elapsed:.1f} s")
     page.close()

@@ -24,6 +24,7 @@ import shutil
 import tempfile
 import threading
 import time
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,7 @@ from server.capture import RECORDING_NAME
 from server.hub import Hub
 from server.loop_thread import CommandError, LoopThread
 from server.paramsets import ParamSets, diff
+from web.inputs import LiveInput
 from web.plots import RollingEnvelope, friction_curve
 from web.scene import RigScene
 
@@ -51,13 +53,17 @@ _UNSET = object()
 
 WINDOW_S = 5.0
 """live plots show the last few seconds"""
-PLOT_BUCKETS = 400
+PLOT_BUCKETS = 600
+MAIN_WIDTH_PX = 470
+"""the control panel, docked right: the tabs fit one row"""
+PLOTS_WIDTH_PX = 640
+"""the live plots' panel, docked left (the 3-D view takes what is left)"""
 SYNC_HZ = 20.0
 SCENE_EVERY = 2
 """the 3-D view moves at SYNC_HZ / SCENE_EVERY: every change re-renders it in every browser"""
 LIN = {"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)}
 """uPlot treats x as a date unless told"""
-SIGNALS = ["u", "omega", "omega_ref", "theta", "x", "i", "friction_hat", "error"]
+SIGNALS = list(typing.get_args(cm.SignalName))
 GAIN_STEPS = {"kp": 1e-4, "ki": 1e-3, "kd": 1e-4, "n": 1.0, "kv": 1.0}
 SLIDER_MAX = {
     ("pid", "kp"): 0.1,
@@ -102,13 +108,14 @@ class Panel:
         self.lt, self.hub, self.token = lt, hub, token
         self.recordings, self.sets = Path(recordings), ParamSets(paramsets)
         self.server = viser.ViserServer(host=host, port=port, label="stribeck", verbose=False)
-        self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        self.server.gui.configure_theme(dark_mode=False, show_logo=False)
         self._authorized: set[int] = set()
         self._stop = threading.Event()
         self._env = RollingEnvelope(["omega", "omega_ref", "error", "u", "friction_hat"], WINDOW_S, PLOT_BUCKETS)
         self._seq = hub.seq
         self._last_ident = None
         self._synced: dict = {}
+        self._rig_text = "rig: nominal"
         self._tick = 0
         self._diag_lock = threading.Lock()
         self._upload_lock = threading.Lock()
@@ -163,10 +170,26 @@ class Panel:
             return None
         return self._send(client, patch)
 
+    def _patch_error(self, client, **fields) -> str | None:
+        """A parameter patch from a live input: None when applied, else why it was refused
+        (the input shows it beside itself and notifies the client)."""
+        if self.token and (client is None or client.client_id not in self._authorized):
+            return "this server needs the token: enter it under Experiment > Access"
+        try:
+            self.lt.submit(cm.ParamsPatch.model_validate(fields), source="panel").result(10)
+        except ValidationError as exc:
+            return "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()[:3])
+        except (CommandError, StribeckError, ValueError) as exc:
+            return str(exc)
+        return None
+
     # --- layout ------------------------------------------------------------------------
     def _build(self) -> None:
         gui = self.server.gui
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(MAIN_WIDTH_PX)
         gui.add_markdown("**stribeck** - simulated robot drive with friction")
+        self._build_header(gui)
         self.display = gui.add_html(self._display_html({}))
         tabs = gui.add_tab_group()
         with tabs.add_tab("Experiment"):
@@ -175,17 +198,27 @@ class Panel:
             self._build_gains(gui)
         with tabs.add_tab("Network"):
             self._build_network(gui)
-        with tabs.add_tab("Plots"):
-            self._build_plots(gui)
-        with tabs.add_tab("Capture"):
+        with tabs.add_tab("Trace"):
             self._build_capture(gui)
-        with tabs.add_tab("Recordings"):
             self._build_recordings(gui)
         with tabs.add_tab("Sets"):
             self._build_sets(gui)
         with tabs.add_tab("Diagnose"):
             self._build_diagnose(gui)
+        # the live plots in a panel of their own, docked left and wide enough to read
+        self.plots_panel = gui.add_panel()
+        with self.plots_panel.add_tab("Live plots"):
+            self._build_plots(gui)
+        self.plots_panel.dock_left()
+        self.plots_panel.set_width(PLOTS_WIDTH_PX)
         self._refresh_recordings()
+
+    def _build_header(self, gui) -> None:
+        """Seen from every tab: what runs now, and a trip until it is acknowledged."""
+        self.trip_banner = gui.add_html("", visible=False)
+        self.trip_ack = gui.add_button("Acknowledge trip", color="red", visible=False)
+        self.trip_ack.on_click(lambda e: self._send(e.client, cm.AckTripOp(op="ack_trip")))
+        self.status = gui.add_html(self._status_html({}))
 
     def _build_experiment(self, gui) -> None:
         self.mode_buttons = gui.add_button_group("Mode", ("Identify", "Train", "Track"))
@@ -194,8 +227,12 @@ class Panel:
         self.stop_button.on_click(lambda e: self._send(e.client, cm.StopOp(op="stop")))
         self.home_button = gui.add_button("Home")
         self.home_button.on_click(lambda e: self._send(e.client, cm.HomeOp(op="home")))
-        self.status = gui.add_markdown("mode: idle")
-        self.controller = gui.add_dropdown("Controller", ("pid", "nfl", "pi", "open_loop"), initial_value="nfl")
+        self.controller = gui.add_dropdown(
+            "Controller for Track",
+            ("pid", "nfl", "pi", "open_loop"),
+            initial_value="nfl",
+            hint="the controller Track runs; the header shows the one running now",
+        )
         self.controller.on_update(self._on_controller)
         self.ref_kind = gui.add_dropdown("Reference", ("paper", "sine", "constant", "step"), initial_value="paper")
         self.ref_amp = gui.add_number("Amplitude [rps]", 12.0, min=-25.0, max=25.0, step=0.1)
@@ -206,9 +243,14 @@ class Panel:
         apply_ref.on_click(self._on_reference)
         self.speed = gui.add_button_group("Speed", ("x1", "x10", "max"))
         self.speed.on_click(lambda e: self._patch(e.client, speed=e.target.value.lstrip("x")))
-        self.u_ref = gui.add_number("Open-loop current [A]", 0.0, min=-1.5, max=1.5, step=0.001)
-        self.u_ref.on_update(
-            lambda e: self._number_patch(e, self.u_ref, "u_ref_A", -1.5, 1.5, lambda v: {"u_ref_A": v})
+        self.u_ref = LiveInput(
+            gui,
+            "Open-loop current [A]",
+            lo=-cm.U_REF_LIMIT_A,
+            hi=cm.U_REF_LIMIT_A,
+            step=0.001,
+            what="u_ref_A",
+            submit=lambda client, v: self._patch_error(client, u_ref_A=v),
         )
         gui.add_markdown("**Identification**")
         self.ident_bar = gui.add_progress_bar(0.0)
@@ -218,7 +260,7 @@ class Panel:
         apply_trained = gui.add_button("Apply trained weights")
         apply_trained.on_click(lambda e: self._send(e.client, cm.ApplyTrainingOp(op="apply_training")))
         self.trip_text = gui.add_markdown("")
-        with gui.add_folder("Rig"):
+        with gui.add_folder("Rig", expand_by_default=False):
             self.rig_choice = gui.add_dropdown("Rig", ("nominal", *scenario_names()), initial_value="nominal")
             self.rig_effects = gui.add_text("Effects", "")
             gui.add_markdown(
@@ -263,6 +305,8 @@ class Panel:
             )
 
     def _on_controller(self, e) -> None:
+        if e.client is None:  # the sync thread showing the server's choice
+            return
         if e.target.value != self.hub.state().get("params", {}).get("controller"):
             self._patch(e.client, controller=e.target.value)
 
@@ -277,25 +321,6 @@ class Panel:
             doc |= {"value_rps": self.ref_value.value, "at_s": self.ref_at.value}
         self._patch(e.client, reference=doc)
 
-    def _number_patch(self, e, handle, what: str, lo: float, hi: float, make) -> None:
-        """A typed value: out of range is refused with a message and the field reset."""
-        v = handle.value
-        current = self._current(what)
-        if current is not None and v == current:
-            return
-        if not (lo <= v <= hi):
-            if e.client is not None:
-                e.client.add_notification(
-                    "Refused",
-                    f"{what} = {v} is outside [{lo}, {hi}]; kept {current}",
-                    color="red",
-                    auto_close_seconds=6.0,
-                )
-            handle.value = current
-            return
-        if self._patch(e.client, **make(v)) is None and current is not None:
-            handle.value = current
-
     def _current(self, what: str):
         p = self.hub.state().get("params", {})
         node = p
@@ -306,33 +331,30 @@ class Panel:
         return node
 
     def _build_gains(self, gui) -> None:
-        self.gain_widgets: dict[tuple[str, str], tuple] = {}
+        """One slider per gain (typed values too); its track grows for values beyond it."""
+        self.gain_inputs: dict[tuple[str, str], LiveInput] = {}
         self.gain_folders = {}
         for ctrl in ("pid", "pi", "nfl"):
             with gui.add_folder(f"{ctrl.upper()} gains") as folder:
                 self.gain_folders[ctrl] = folder
-                for g, (lo, _hi) in GAIN_RANGES[ctrl].items():
-                    unit = GAIN_UNITS[ctrl][g]
-                    smax = SLIDER_MAX[ctrl, g]
-                    slider = gui.add_slider(
-                        f"{g} [{unit}]", min=0.0 if lo == 0 else lo, max=smax, step=GAIN_STEPS[g], initial_value=lo
+                for g, (lo, hi) in GAIN_RANGES[ctrl].items():
+                    self.gain_inputs[ctrl, g] = LiveInput(
+                        gui,
+                        f"{g} [{GAIN_UNITS[ctrl][g]}]",
+                        lo=lo,
+                        hi=hi,
+                        step=GAIN_STEPS[g],
+                        span=(lo, SLIDER_MAX[ctrl, g]),
+                        what=f"{ctrl} {g}",
+                        hint=f"[{lo:g}, {hi:g}] {GAIN_UNITS[ctrl][g]}; type a value beyond the track to grow it",
+                        submit=lambda client, v, c=ctrl, g=g: self._patch_error(client, gains={c: {g: v}}),
                     )
-                    # no min/max on the field: a typed value outside the range reaches the server's
-                    # validation and is refused there with a message (the browser would clamp it)
-                    number = gui.add_number(f"{g} value", lo, step=GAIN_STEPS[g])
-                    slider.on_update(lambda e, c=ctrl, g=g, h=slider: self._on_gain(e, c, g, h))
-                    number.on_update(lambda e, c=ctrl, g=g, h=number: self._on_gain(e, c, g, h))
-                    self.gain_widgets[ctrl, g] = (slider, number)
         with gui.add_folder("Presets"):
             for name in ("paper-sim", "paper-exp"):
                 b = gui.add_button(name)
                 b.on_click(lambda e, n=name: self._load_set(e.client, n))
             reset = gui.add_button("Reset to paper-sim")
             reset.on_click(lambda e: self._load_set(e.client, "paper-sim"))
-
-    def _on_gain(self, e, ctrl: str, g: str, handle) -> None:
-        lo, hi = GAIN_RANGES[ctrl][g]
-        self._number_patch(e, handle, f"gains.{ctrl}.{g}", lo, hi, lambda v: {"gains": {ctrl: {g: v}}})
 
     def _build_network(self, gui) -> None:
         names = ("Stribeck", "viscous", "sign")
@@ -342,15 +364,27 @@ class Panel:
                 for j in range(2):
                     inp = "w_k" if j == 0 else "w_k-1"
                     on = gui.add_checkbox(f"{names[i]} <- {inp}", False)
-                    val = gui.add_number(f"W1[{i}][{j}]", 0.0, min=-1e7, max=1e7, step=1e-4)
                     on.on_update(lambda e, i=i, j=j, h=on: self._on_mask(e, i, j, h))
-                    val.on_update(lambda e, i=i, j=j, h=val: self._on_weight(e, "W1", (i, j), h, 1e7))
+                    val = LiveInput(
+                        gui,
+                        f"W1[{i}][{j}]",
+                        lo=-cm.W1_LIMIT,
+                        hi=cm.W1_LIMIT,
+                        step=1e-4,
+                        submit=lambda client, v, i=i, j=j: self._weight_error(client, "W1", (i, j), v),
+                    )
                     self.w1[i, j] = (on, val)
         with gui.add_folder("W2 [A]"):
             self.w2 = []
             for i in range(3):
-                val = gui.add_number(f"W2[{i}] ({names[i]})", 0.0, min=-1e3, max=1e3, step=1e-4)
-                val.on_update(lambda e, i=i, h=val: self._on_weight(e, "W2", (i,), h, 1e3))
+                val = LiveInput(
+                    gui,
+                    f"W2[{i}] ({names[i]})",
+                    lo=-cm.W2_LIMIT,
+                    hi=cm.W2_LIMIT,
+                    step=1e-4,
+                    submit=lambda client, v, i=i: self._weight_error(client, "W2", (i,), v),
+                )
                 self.w2.append(val)
         self.curve = gui.add_uplot(
             friction_curve(self.lt.s.weights),
@@ -366,6 +400,8 @@ class Panel:
         self._curve_key = None
 
     def _on_mask(self, e, i: int, j: int, handle) -> None:
+        if e.client is None:  # the sync thread showing the server's mask
+            return
         net = self._current("network")
         if net is None or bool(net["mask"][i][j]) == handle.value:
             return
@@ -373,28 +409,42 @@ class Panel:
         mask[i][j] = int(handle.value)
         self._patch(e.client, network={"mask": mask})
 
-    def _on_weight(self, e, which: str, idx: tuple, handle, limit: float) -> None:
+    def _weight_error(self, client, which: str, idx: tuple, v: float) -> str | None:
         net = self._current("network")
         if net is None:
-            return
+            return "the server has not published its state yet"
         arr = np.array(net[which], dtype=float)
-        if arr[idx] == handle.value:
-            return
-        if not (-limit <= handle.value <= limit):
-            if e.client is not None:
-                e.client.add_notification(
-                    "Refused", f"{which}{list(idx)} must be within +-{limit:g}", color="red", auto_close_seconds=6.0
-                )
-            handle.value = float(arr[idx])
-            return
-        arr[idx] = handle.value
-        if self._patch(e.client, network={which: arr.tolist()}) is None:
-            handle.value = float(np.array(net[which])[idx])
+        arr[idx] = v
+        return self._patch_error(client, network={which: arr.tolist()})
 
     def _build_plots(self, gui) -> None:
-        self.plot_w = _plot(gui, "velocity", ["omega [rps]", "omega_ref [rps]"], ["#d62728", "#333"], 2.0)
-        self.plot_e = _plot(gui, "error", ["error [rps]"], ["#9467bd"], 2.4)
-        self.plot_u = _plot(gui, "current", ["u [A]", "F_hat [A]"], ["#1f77b4", "#ff7f0e"], 2.0)
+        """The last WINDOW_S of the loop, on a time axis relative to the newest sample: the x
+        range is fixed at [-WINDOW_S, 0], so nothing the browser keeps between updates (its
+        zoom state, a tab hidden at zero width) can move the window off the data."""
+        self.plot_time = gui.add_html(self._plot_time_html(None))
+        self.plot_w = _live_plot(gui, "velocity", ["omega [rps]", "omega_ref [rps]"], ["#d62728", "#333"], 1.0)
+        self.plot_e = _live_plot(gui, "error omega_ref - omega", ["error [rps]"], ["#9467bd"], 0.05)
+        self.plot_u = _live_plot(gui, "current", ["u [A]", "F_hat [A]"], ["#1f77b4", "#ff7f0e"], 0.05)
+        self.rms_plot = gui.add_uplot(
+            (np.zeros(1), np.full(1, np.nan)),
+            (
+                up.Series(label="cycle"),
+                up.Series(label="RMS [rps]", stroke="#2ca02c", width=2, points={"show": True, "size": 6}),
+            ),
+            title="tracking: RMS error per cycle (Table 1)",
+            aspect=2.6,
+            scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True, range=_soft_range(0.1))},
+            axes=_AXES,
+        )
+        self._rms_key = None
+
+    @staticmethod
+    def _plot_time_html(t_end_s: float | None) -> str:
+        when = "no data yet" if t_end_s is None else f"t = <b data-display='plot-t-end'>{t_end_s:.2f}</b> s"
+        return (
+            f"<div style='font-size:12px'>last {WINDOW_S:g} s of the loop, x axis relative to the newest sample "
+            f"({when}, simulated); min/max of every 1e-4 s sample</div>"
+        )
 
     def _build_capture(self, gui) -> None:
         self.cap_signals = {s: gui.add_checkbox(s, s in ("u", "omega", "omega_ref", "x")) for s in SIGNALS}
@@ -920,18 +970,51 @@ class Panel:
             self._sync_status(st)
             self._sync_params(st.get("params", {}))
             if blocks:
-                self.plot_w.data = self._env.line(["omega", "omega_ref"])
-                self.plot_e.data = self._env.line(["error"])
-                self.plot_u.data = self._env.line(["u", "friction_hat"])
+                self.plot_time.content = self._plot_time_html(self._env.t_end)
+                for plot, names in (
+                    (self.plot_w, ["omega", "omega_ref"]),
+                    (self.plot_e, ["error"]),
+                    (self.plot_u, ["u", "friction_hat"]),
+                ):
+                    x, *ys = self._env.line(names)
+                    plot.data = (x - self._env.t_end, *ys)
+            rms = st.get("cycle_rms_history_rps") or []
+            if (len(rms), st.get("mode")) != self._rms_key:
+                self._rms_key = (len(rms), st.get("mode"))
+                if rms:
+                    self.rms_plot.data = (np.arange(1, len(rms) + 1, dtype=float), np.asarray(rms, float))
             sig = st.get("signals", {})
             self._tick += 1
             if sig and self.animate.value and self._tick % SCENE_EVERY == 0:
                 stuck = abs(sig.get("omega", 0.0)) < self.lt.rig.karnopp_band_rps
                 self.scene.update(sig.get("x", 0.0), sig.get("theta", 0.0), stuck)
 
-    def _sync_status(self, st: dict) -> None:
+    @staticmethod
+    def _status_html(st: dict, rig_text: str = "rig: nominal") -> str:
+        if not st:
+            return "<div style='font-size:13px'>waiting for the loop</div>"
         act = f" ({st['activity']})" if st.get("activity") else ""
-        self.status.content = f"mode: **{st['mode']}**{act} - controller {st['controller']} - speed x{st['speed']}"
+        p = st.get("params") or {}
+        return (
+            "<div style='font-size:13px' data-display='status'>"
+            f"mode <b data-display='status-mode'>{html.escape(st['mode'])}{act}</b>"
+            f" &middot; running now: <b data-display='running-now'>{html.escape(str(st['controller']))}</b>"
+            f" &middot; for Track: <b>{html.escape(str(p.get('controller', '-')))}</b>"
+            f" &middot; speed x{html.escape(str(st['speed']))}"
+            f"<br>{html.escape(rig_text)}</div>"
+        )
+
+    def _sync_status(self, st: dict) -> None:
+        self.status.content = self._status_html(st, self._rig_text)
+        trip = st.get("trip")
+        self.trip_banner.content = (
+            "<div data-display='trip' style='background:#c92a2a;color:white;padding:6px 8px;border-radius:4px;"
+            f"font-size:13px'><b>TRIP: {html.escape(str(trip['reason']))}</b> at t = {trip['at_s']:.3f} s"
+            f" - {html.escape(str(trip.get('detail') or ''))}. The rig is stopped (current 0).</div>"
+            if trip
+            else ""
+        )
+        self.trip_banner.visible = self.trip_ack.visible = bool(trip)
         ident = st.get("identification") or {}
         self.ident_bar.value = 100.0 * float(ident.get("progress", 0.0))
         tr = st.get("training") or {}
@@ -944,12 +1027,7 @@ class Panel:
                 f"done: {tr['epochs']} epochs to within 1 % of the final SSE "
                 f"{tr['final_sse']:.3e} A^2 ({tr['epoch']} run)"
             )
-        trip = st.get("trip")
-        self.trip_text.content = (
-            f"**TRIP: {trip['reason']}** at t = {trip['at_s']:.3f} s - {trip['detail']}"
-            if trip
-            else (f"error: {st['error']}" if st.get("error") else "")
-        )
+        self.trip_text.content = f"error: {st['error']}" if st.get("error") else ""
         caps = st.get("captures") or []
         if caps:
             self.cap_status.content = "\n".join(
@@ -985,27 +1063,26 @@ class Panel:
         self._put("controller", self.controller, p["controller"])
         for ctrl, folder in self.gain_folders.items():
             folder.visible = ctrl == p["controller"] or p["controller"] == "open_loop"
-        for (ctrl, g), (slider, number) in self.gain_widgets.items():
-            v = p["gains"][ctrl][g]
-            self._put(("n", ctrl, g), number, v)
-            self._put(("s", ctrl, g), slider, min(max(v, slider.min), slider.max))
+        for (ctrl, g), inp in self.gain_inputs.items():
+            inp.show(p["gains"][ctrl][g])
         net = p["network"]
         for (i, j), (on, val) in self.w1.items():
             self._put(("m", i, j), on, bool(net["mask"][i][j]))
-            self._put(("w1", i, j), val, net["W1"][i][j])
+            val.show(net["W1"][i][j])
         for i, val in enumerate(self.w2):
-            self._put(("w2", i), val, net["W2"][i])
-        self._put("u_ref", self.u_ref, p["u_ref_A"])
+            val.show(net["W2"][i])
+        self.u_ref.show(p["u_ref_A"])
         rig = p.get("rig") or {"fidelity": "nominal"}
         if self._synced.get("rig") != rig:
             self._synced["rig"] = rig
             names = [x.name for x in load_scenario(rig["scenario"])] if rig.get("scenario") else []
             names += [n for n in rig.get("effects") or {} if n not in names]
-            self.rig_text.content = (
-                f"rig: **{rig['fidelity']}**"
+            self._rig_text = (
+                f"rig: {rig['fidelity']}"
                 + (f" ({rig['scenario']})" if rig.get("scenario") else "")
                 + (" - effects: " + ", ".join(names) if names else "")
             )
+            self.rig_text.content = self._rig_text
 
     @staticmethod
     def _display_html(st: dict) -> str:
@@ -1052,6 +1129,32 @@ def _fmt(v, fmt: str = "{:.3g}") -> str:
 def _md(v) -> str:
     """a value for a markdown table cell"""
     return "-" if v is None else str(v).replace("|", "\\|")
+
+
+_AXES = (up.Axis(space=60, size=36), up.Axis(space=22, size=64))
+"""x, y: more ticks than uPlot's default and a y gutter wide enough for '-12.5'"""
+
+
+def _soft_range(half: float) -> dict:
+    """uPlot's range config: pad the data by 10 %, and span at least [-half, half] (a flat
+    signal gets a readable axis, not uPlot's 0-100)."""
+    return {"min": {"pad": 0.1, "soft": -half, "mode": 2}, "max": {"pad": 0.1, "soft": half, "mode": 2}}
+
+
+def _live_plot(gui, title: str, labels: list[str], colors: list[str], half: float):
+    """A live plot: t - t_newest [s] in the fixed range [-WINDOW_S, 0] against one line per label."""
+    z = np.array([-WINDOW_S, 0.0])
+    series = (
+        up.Series(label="t - now [s]"),
+        *(up.Series(label=lb, stroke=c, width=1.5) for lb, c in zip(labels, colors, strict=True)),
+    )
+    scales = {
+        "x": up.Scale(time=False, auto=False, range=(-WINDOW_S, 0.0)),
+        "y": up.Scale(auto=True, range=_soft_range(half)),
+    }
+    return gui.add_uplot(
+        (z, *[np.zeros(2) for _ in labels]), series, title=title, aspect=2.4, scales=scales, axes=_AXES
+    )
 
 
 def _plot(

@@ -22,8 +22,18 @@ class RollingEnvelope:
         self.hi = {k: np.full(buckets, np.nan) for k in names}
         self.n = 0
         self._cur: int | None = None
+        self.t_end: float | None = None
+        """time of the newest sample [s]"""
+
+    def clear(self) -> None:
+        self.n, self._cur = 0, None
 
     def add(self, t: np.ndarray, cols: dict[str, np.ndarray]) -> None:
+        if not t.size:
+            return
+        if self.t_end is not None and t[0] < self.t_end:  # time went back: a new time base
+            self.clear()
+        self.t_end = float(t[-1])
         idx = np.floor(t / self.width).astype(np.int64)
         starts = np.flatnonzero(np.diff(np.concatenate([[-1 if self._cur is None else self._cur], idx])) != 0)
         bounds = np.append(starts, idx.size)
