@@ -22,6 +22,7 @@ from urllib.parse import urlsplit
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
+from fastapi_offline import FastAPIOffline
 from pydantic import ValidationError
 from starlette.websockets import WebSocketDisconnect
 
@@ -128,7 +129,8 @@ def create_app(cfg: ServeConfig) -> FastAPI:
                 app.state.panel.stop()
             lt.shutdown()
 
-    app = FastAPI(
+    # the docs' scripts and styles come from the fastapi-offline package, not a CDN: lab PCs are often offline
+    app = FastAPIOffline(
         title="stribeck",
         summary="Real-time simulated robot drive: live gains, identification, training, tracking.",
         lifespan=lifespan,

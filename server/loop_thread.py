@@ -42,7 +42,7 @@ from server.paramsets import flatten
 log = logging.getLogger("stribeck.loop")
 
 BLOCK_S = 0.005
-"""simulated length of one block when paced [s]: 200 blocks per second at x1"""
+"""wall-clock length of one block when paced [s]: 200 blocks per second at x1 and x10"""
 BLOCK_MAX_SPEED_S = 0.1
 """block length when running as fast as possible [s]"""
 SNAPSHOT_EVERY_S = 0.004
@@ -202,7 +202,7 @@ class LoopThread(threading.Thread):
             time.sleep(0)  # let the API threads have the interpreter
             return
         if self._anchor is None:
-            self._anchor = (start, self.loop.t_s - BLOCK_S)
+            self._anchor = (start, self.loop.t_s - self._block_steps() * self.rig.dt_s)
         wall0, sim0 = self._anchor
         deadline = wall0 + (self.loop.t_s - sim0) / speed
         if deadline > now:
@@ -213,7 +213,11 @@ class LoopThread(threading.Thread):
             self._anchor = None
 
     def _block_steps(self) -> int:
-        block_s = BLOCK_MAX_SPEED_S if self.s.speed_factor is None else BLOCK_S
+        """Steps per block: BLOCK_S of wall time when paced (x10 steps ten times as many per
+        block as x1, not ten times as many blocks: a block's own cost would cap x10 near x5
+        on a 2-core machine), BLOCK_MAX_SPEED_S when as fast as possible."""
+        speed = self.s.speed_factor
+        block_s = BLOCK_MAX_SPEED_S if speed is None else BLOCK_S * speed
         return round(block_s / self.rig.dt_s)
 
     def _config(self, controller: str, reference=None) -> LoopConfig:

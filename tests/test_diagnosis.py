@@ -183,3 +183,18 @@ def test_withheld_effect_benchmark_small_seeded_run():
     assert s["top1_accuracy"] == 1.0
     assert s["median_heldout_shrink"] > 0.6
     assert s["confusion"]["none"]["none"] == 1
+
+
+def test_the_shortest_recording_is_counted_in_samples():
+    """5 s at 10 kHz is 50 000 samples, t = 0 ... 4.9999 s: accepted; one sample fewer
+    than 5 s by more than a sample is refused, and the message counts the same way."""
+    from core.diagnosis.data import MIN_DURATION_S
+
+    def trace(n, rate):
+        t = np.arange(n) / rate
+        return Trace({"t": t, "u": 0.1 * np.sin(t), "omega": np.sin(t)})
+
+    prepare(trace(int(MIN_DURATION_S * 10_000), 10_000.0))
+    prepare(trace(int(MIN_DURATION_S * 1_000), 1_000.0))
+    with pytest.raises(DataError, match=r"covers 4\.99 s \(4990 samples at 1000 Hz\): .* at least 5 s"):
+        prepare(trace(4990, 1_000.0))

@@ -174,3 +174,19 @@ def test_sigterm_shuts_down_and_frees_the_ports(tmp_path):
     while not port_free(port):
         assert time.monotonic() < deadline, "port still taken"
         time.sleep(0.1)
+
+
+@pytest.mark.slow
+def test_identification_gives_the_same_pairs_at_x10_and_max(tmp_path):
+    """The speed only paces the same fixed-step simulation (and sets its block length): what
+    the panel promises beside its speed buttons."""
+    pairs = {}
+    for speed in ("max", "10"):
+        with running_server(tmp_path / speed) as (base, _):
+            assert httpx.patch(f"{base}/api/params", json={"speed": speed}).status_code == 200
+            assert httpx.post(f"{base}/api/mode", json={"mode": "identify"}).status_code == 200
+            wait_state(base, lambda s: s["mode"] == "idle" and (s["identification"] or {}).get("pairs"), timeout_s=120)
+            pairs[speed] = httpx.get(f"{base}/api/identification").json()
+    assert pairs["max"]["omega_rps"] == pairs["10"]["omega_rps"]
+    assert pairs["max"]["current_A"] == pairs["10"]["current_A"]
+    assert len(pairs["max"]["omega_rps"]) == 136

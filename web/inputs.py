@@ -66,6 +66,7 @@ class LiveInput:
         initial: float | None = None,
         hint: str | None = None,
         what: str | None = None,
+        decimals: int | None = None,
     ) -> None:
         self.lo, self.hi, self.submit = lo, hi, submit
         self.what = what or label
@@ -76,6 +77,8 @@ class LiveInput:
         else:
             # no min/max: the browser would clamp a typed value on blur and send the clamp
             self.handle = gui.add_number(label, v0, step=step, hint=hint)
+            if decimals is not None:  # shown; viser derives 4 from a 1e-4 step, and 8.87e-5 would read 0.0001
+                self.handle.precision = decimals
         self.note = gui.add_html("", visible=False)
         self._lock = threading.RLock()
         self._server: float | None = None

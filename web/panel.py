@@ -13,12 +13,13 @@ page shows in all; with a token set, a browser must enter it before it may chang
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import dataclasses
 import hmac
 import html
-import io
 import logging
 import math
+import multiprocessing as mp
 import re
 import shutil
 import tempfile
@@ -34,9 +35,10 @@ from pydantic import ValidationError
 
 from core.control import GAIN_RANGES, GAIN_UNITS
 from core.errors import DataError, StribeckError
+from core.experiments.identify import planned_duration_s
 from core.network.model import make_weights
-from core.recording.csv_io import write_csv
-from core.recording.mcap_io import csv_meta, read_recording
+from core.recording.view import csv_bytes
+from core.recording.view import view as view_recordings
 from core.standin import CATALOGUE, make_effect, parse_effect
 from core.standin.scenarios import load_scenario, scenario_names
 from server import commands as cm
@@ -116,7 +118,10 @@ class Panel:
         self._last_ident = None
         self._synced: dict = {}
         self._rig_text = "rig: nominal"
+        self._ident_s = planned_duration_s(dt_s=lt.rig.dt_s)
         self._tick = 0
+        self._pool: cf.ProcessPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
         self._diag_lock = threading.Lock()
         self._upload_lock = threading.Lock()
         self._diag_doc: dict | None = None
@@ -133,6 +138,10 @@ class Panel:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(5)
+        with self._pool_lock:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True, cancel_futures=True)
+                self._pool = None
         self.server.stop()
 
     # --- the command path --------------------------------------------------------------
@@ -199,8 +208,10 @@ class Panel:
         with tabs.add_tab("Network"):
             self._build_network(gui)
         with tabs.add_tab("Trace"):
-            self._build_capture(gui)
-            self._build_recordings(gui)
+            with gui.add_folder("Capture"):
+                self._build_capture(gui)
+            with gui.add_folder("Recordings"):
+                self._build_recordings(gui)
         with tabs.add_tab("Sets"):
             self._build_sets(gui)
         with tabs.add_tab("Diagnose"):
@@ -235,14 +246,19 @@ class Panel:
         )
         self.controller.on_update(self._on_controller)
         self.ref_kind = gui.add_dropdown("Reference", ("paper", "sine", "constant", "step"), initial_value="paper")
-        self.ref_amp = gui.add_number("Amplitude [rps]", 12.0, min=-25.0, max=25.0, step=0.1)
-        self.ref_freq = gui.add_number("Frequency [rad/s]", 2.5, min=0.01, max=200.0, step=0.01)
-        self.ref_value = gui.add_number("Value [rps]", 1.0, min=-25.0, max=25.0, step=0.1)
-        self.ref_at = gui.add_number("Step at [s]", 0.0, min=0.0, max=1e4, step=0.1)
+        self.ref_amp = gui.add_number("Amplitude [rps]", 12.0, step=0.1, visible=False)
+        self.ref_freq = gui.add_number("Frequency [rad/s]", 2.5, step=0.01, visible=False)
+        self.ref_value = gui.add_number("Value [rps]", 1.0, step=0.1, visible=False)
+        self.ref_at = gui.add_number("Step at [s]", 0.0, step=0.1, visible=False)
+        self.ref_kind.on_update(lambda e: self._show_reference_fields())
         apply_ref = gui.add_button("Apply reference")
         apply_ref.on_click(self._on_reference)
         self.speed = gui.add_button_group("Speed", ("x1", "x10", "max"))
         self.speed.on_click(lambda e: self._patch(e.client, speed=e.target.value.lstrip("x")))
+        gui.add_markdown(
+            "x10 and max run the same fixed-step simulation as x1, only not paced to the wall clock: "
+            "identification, training and tracking give the same results at every speed."
+        )
         self.u_ref = LiveInput(
             gui,
             "Open-loop current [A]",
@@ -252,11 +268,12 @@ class Panel:
             what="u_ref_A",
             submit=lambda client, v: self._patch_error(client, u_ref_A=v),
         )
-        gui.add_markdown("**Identification**")
+        gui.add_markdown("**Identification** (constant-velocity sweeps)")
         self.ident_bar = gui.add_progress_bar(0.0)
+        self.ident_text = gui.add_html("<div data-display='ident'>not run</div>")
         gui.add_markdown("**Training** (Levenberg-Marquardt)")
         self.train_bar = gui.add_progress_bar(0.0)
-        self.train_text = gui.add_markdown("not trained")
+        self.train_text = gui.add_html("<div data-display='training'>not trained</div>")
         apply_trained = gui.add_button("Apply trained weights")
         apply_trained.on_click(lambda e: self._send(e.client, cm.ApplyTrainingOp(op="apply_training")))
         self.trip_text = gui.add_markdown("")
@@ -309,6 +326,12 @@ class Panel:
             return
         if e.target.value != self.hub.state().get("params", {}).get("controller"):
             self._patch(e.client, controller=e.target.value)
+
+    def _show_reference_fields(self) -> None:
+        kind = self.ref_kind.value
+        self.ref_amp.visible = self.ref_freq.visible = kind == "sine"
+        self.ref_value.visible = kind in ("constant", "step")
+        self.ref_at.visible = kind == "step"
 
     def _on_reference(self, e) -> None:
         kind = self.ref_kind.value
@@ -371,6 +394,7 @@ class Panel:
                         lo=-cm.W1_LIMIT,
                         hi=cm.W1_LIMIT,
                         step=1e-4,
+                        decimals=10,
                         submit=lambda client, v, i=i, j=j: self._weight_error(client, "W1", (i, j), v),
                     )
                     self.w1[i, j] = (on, val)
@@ -383,11 +407,13 @@ class Panel:
                     lo=-cm.W2_LIMIT,
                     hi=cm.W2_LIMIT,
                     step=1e-4,
+                    decimals=10,
                     submit=lambda client, v, i=i: self._weight_error(client, "W2", (i,), v),
                 )
                 self.w2.append(val)
+        self.weights_html = gui.add_html("")
         self.curve = gui.add_uplot(
-            friction_curve(self.lt.s.weights),
+            (np.zeros(0), np.zeros(0), np.zeros(0)),
             (
                 up.Series(label="omega [rps]"),
                 up.Series(label="F_hat [A]", stroke="#1f77b4", width=2),
@@ -396,6 +422,7 @@ class Panel:
             title="friction curve F_hat(omega) (Fig. 5)",
             aspect=1.4,
             scales=LIN,
+            axes=_AXES,
         )
         self._curve_key = None
 
@@ -426,7 +453,7 @@ class Panel:
         self.plot_e = _live_plot(gui, "error omega_ref - omega", ["error [rps]"], ["#9467bd"], 0.05)
         self.plot_u = _live_plot(gui, "current", ["u [A]", "F_hat [A]"], ["#1f77b4", "#ff7f0e"], 0.05)
         self.rms_plot = gui.add_uplot(
-            (np.zeros(1), np.full(1, np.nan)),
+            (np.zeros(0), np.zeros(0)),
             (
                 up.Series(label="cycle"),
                 up.Series(label="RMS [rps]", stroke="#2ca02c", width=2, points={"show": True, "size": 6}),
@@ -452,15 +479,23 @@ class Panel:
         self.cap_len = gui.add_number("Length [s]", 2.0, min=0.001, max=3600.0, step=0.1)
         self.cap_pre = gui.add_number("Pre-trigger [s]", 0.0, min=0.0, max=10.0, step=0.1)
         self.cap_trig = gui.add_dropdown("Trigger", ("immediate", "level", "mode", "cycle"), initial_value="immediate")
-        self.cap_sig = gui.add_dropdown("Level signal", tuple(SIGNALS), initial_value="omega")
-        self.cap_level = gui.add_number("Level", 0.0, min=-1e6, max=1e6, step=0.01)
-        self.cap_edge = gui.add_dropdown("Edge", ("rising", "falling", "either"), initial_value="rising")
-        self.cap_mode = gui.add_dropdown("Mode to", ("track", "identify", "train", "idle"), initial_value="track")
+        self.cap_sig = gui.add_dropdown("Level signal", tuple(SIGNALS), initial_value="omega", visible=False)
+        self.cap_level = gui.add_number("Level", 0.0, step=0.01, visible=False)
+        self.cap_edge = gui.add_dropdown("Edge", ("rising", "falling", "either"), initial_value="rising", visible=False)
+        self.cap_mode = gui.add_dropdown(
+            "Mode to", ("track", "identify", "train", "idle"), initial_value="track", visible=False
+        )
+        self.cap_trig.on_update(lambda e: self._show_trigger_fields())
         self.cap_repeat = gui.add_number("Repeat", 1, min=1, max=1000, step=1)
         self.cap_label = gui.add_text("Label", "panel")
         arm = gui.add_button("Arm capture")
         arm.on_click(self._on_arm)
         self.cap_status = gui.add_markdown("no capture")
+
+    def _show_trigger_fields(self) -> None:
+        kind = self.cap_trig.value
+        self.cap_sig.visible = self.cap_level.visible = self.cap_edge.visible = kind == "level"
+        self.cap_mode.visible = kind == "mode"
 
     def _on_arm(self, e) -> None:
         kind = self.cap_trig.value
@@ -516,7 +551,7 @@ class Panel:
             visible=False,
             scales=LIN,
         )
-        self.viewer_rms = gui.add_markdown("")
+        self.viewer_rms = gui.add_html("")
 
     def _recording_names(self) -> list[str]:
         if not self.recordings.is_dir():
@@ -528,10 +563,12 @@ class Panel:
 
     def _refresh_recordings(self, select: str | None = None) -> None:
         names = self._recording_names() or ["(none)"]
-        for dd in (self.rec_list, self.rec_other):
-            keep = dd.value if dd.value in names else names[0]
-            dd.options = tuple(names if dd is self.rec_list else ["(none)", *[n for n in names if n != "(none)"]])
-            dd.value = keep if keep in dd.options else dd.options[0]
+        self.rec_list.options = tuple(names)
+        self.rec_list.value = self.rec_list.value if self.rec_list.value in names else names[0]
+        # the overlay stays "(none)" until the user picks a second recording
+        self.rec_other.options = ("(none)", *[n for n in names if n != "(none)"])
+        if self.rec_other.value not in self.rec_other.options:
+            self.rec_other.value = "(none)"
         if hasattr(self, "diag_list"):
             names = self._diagnose_names() or ["(none)"]
             keep = select if select in names else (self.diag_list.value if self.diag_list.value in names else names[0])
@@ -554,13 +591,25 @@ class Panel:
             client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
             return
         try:
-            rec = read_recording(path)
+            data = self._offload(csv_bytes, path)
         except DataError as exc:
             client.add_notification("Recordings", str(exc), color="red", auto_close_seconds=6.0)
             return
-        buf = io.StringIO()
-        write_csv(rec.trace, buf, csv_meta(rec))
-        client.send_file_download(path.name[:-5] + ".csv", buf.getvalue().encode(), save_immediately=True)
+        client.send_file_download(path.name[:-5] + ".csv", data, save_immediately=True)
+
+    def _offload(self, fn, *args):
+        """Run ``fn`` in the panel's worker process: reading and converting a recording is
+        seconds of Python that would otherwise take the interpreter from the loop thread."""
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+            pool = self._pool
+        try:
+            return pool.submit(fn, *args).result(120)
+        except cf.process.BrokenProcessPool:
+            with self._pool_lock:
+                self._pool = None
+            raise DataError("the panel's worker process died; try again") from None
 
     def _on_delete(self, e) -> None:
         path = self._selected(e.client, self.rec_list.value)
@@ -569,43 +618,38 @@ class Panel:
             self._refresh_recordings()
 
     def _on_view(self, e) -> None:
-        names = [self.rec_list.value, self.rec_other.value]
-        traces, rms = [], []
-        for n in names:
+        paths = []
+        for n in dict.fromkeys([self.rec_list.value, self.rec_other.value]):  # the same one once
             if n == "(none)":
                 continue
             path = self._selected(e.client, n)
             if path is None:
                 return
-            try:
-                rec = read_recording(path)
-            except DataError as exc:
-                if e.client is not None:
-                    e.client.add_notification("Viewer", str(exc), color="red", auto_close_seconds=6.0)
-                return
-            trig = next((ev["t"] for ev in rec.events if ev["kind"] == "trigger"), rec.trace["t"][0])
-            traces.append((n, rec.trace, trig))
-        if not traces:
+            paths.append(path)
+        if not paths:
             return
-        grid = np.unique(np.concatenate([tr["t"] - trig for _, tr, trig in traces]))
-        if grid.size > 4000:
-            grid = np.linspace(grid[0], grid[-1], 4000)
-        series = []
-        for n, tr, trig in traces:
-            sig = tr["omega"] if "omega" in tr.signals else next(iter(v for k, v in tr.signals.items() if k != "t"))
-            series.append(np.interp(grid, tr["t"] - trig, sig, left=np.nan, right=np.nan))
-            if "omega" in tr.signals and "omega_ref" in tr.signals:
-                period = 2 * np.pi / 2.5
-                e2 = (tr["omega_ref"] - tr["omega"]) ** 2
-                idx = np.floor((tr["t"] - tr["t"][0]) / period).astype(int)
-                cyc = [float(np.sqrt(e2[idx == j].mean())) for j in np.unique(idx)]
-                rms.append(f"| {n} | {len(cyc)} | " + ", ".join(f"{c:.3f}" for c in cyc[:20]) + " |")
+        try:
+            v = self._offload(view_recordings, paths)
+        except DataError as exc:
+            self._notify(e.client, "Viewer", str(exc))
+            return
+        series = list(v["series"])
         while len(series) < 2:
-            series.append(np.full(grid.size, np.nan))
-        self.viewer.data = (grid, *series[:2])
+            series.append(np.full(v["t"].size, np.nan))
+        _set_data(self.viewer, (v["t"], *series[:2]))
         self.viewer.visible = True
-        self.viewer_rms.content = (
-            "| recording | cycles | RMS per cycle [rps] |\n|---|---|---|\n" + "\n".join(rms) if rms else ""
+        rows = [
+            (
+                r["name"],
+                r["label"],
+                r["aligned"],
+                str(len(r["rms"])) if r["rms"] else "-",
+                ", ".join(f"{c:.3f}" for c in r["rms"][:20]) if r["rms"] else r["why"],
+            )
+            for r in v["rows"]
+        ]
+        self.viewer_rms.content = _table_html(
+            ("recording", "signal", "aligned", "cycles", "RMS per cycle [rps]"), rows, numeric=(3,)
         )
 
     # --- diagnosis ---------------------------------------------------------------------
@@ -623,11 +667,11 @@ class Panel:
         run.on_click(self._on_diagnose)
         self.diag_bar = gui.add_progress_bar(0.0)
         self.diag_status = gui.add_markdown("diagnosis: not run")
-        self.diag_summary = gui.add_markdown("")
+        self.diag_summary = gui.add_html("")
         self.diag_apply = gui.add_button("Apply found effect to the simulated rig", disabled=True)
         self.diag_apply.on_click(self._on_apply_diagnosis)
-        self.diag_rank = gui.add_markdown("")
-        self.diag_where = gui.add_markdown("")
+        self.diag_rank = gui.add_html("")
+        self.diag_where = gui.add_html("")
         self.diag_missing = gui.add_markdown("")
         self.diag_residual = _plot(
             gui,
@@ -740,7 +784,7 @@ class Panel:
             report = Path(tempfile.mkdtemp(prefix="stribeck-report-"))
             doc = diagnose_file(path, progress=progress, cancelled=self._stop.is_set, report_dir=report)
             series = doc.pop("_series", None) or {}
-            self._show_diagnosis(path.name, doc, series)
+            self._show_diagnosis(path.name, doc, series, t0)
         except _CancelledError:
             return
         except StribeckError as exc:
@@ -754,46 +798,62 @@ class Panel:
             self.diag_bar.animated = False
             self._diag_lock.release()
 
-    def _show_diagnosis(self, name: str, doc: dict, series: dict) -> None:
+    def _show_diagnosis(self, name: str, doc: dict, series: dict, t0: float) -> None:
         self._diag_doc = doc
         self.diag_apply.disabled = not self._diag_effects()
         g, cl = doc["gap"], doc.get("closed_loop")
         top = doc.get("top_effect") or "none (the residual is noise)"
-        lines = [
-            f"top effect: {top}" + (f" - found: {', '.join(doc['found'])}" if doc.get("found") else ""),
-            "",
-            f"| gap: {g.get('metric', '')} | |\n|---|---|",
-            f"| datasheet model | {_fmt(g.get('datasheet'))} |",
-            f"| re-identified (before) | {_fmt(g.get('before'))} |",
-            f"| with the found effect(s) (after) | {_fmt(g.get('after'))} |",
-            f"| unexplained (after / before) | {_fmt(g.get('unexplained'), '{:.3f}')} |",
-        ]
-        if cl:
-            lines.append(
-                f"| closed-loop velocity NRMSE | {_fmt(cl.get('nrmse_before'), '{:.3f}')} -> "
-                f"{_fmt(cl.get('nrmse_after'), '{:.3f}')} |"
-            )
-        else:
-            lines.append("| closed-loop velocity NRMSE | - (no protocol in the recording) |")
-        self.diag_summary.content = "\n".join(lines)
         rows = [
-            f"| {_md(x['name'])} | {_md(x.get('channel'))} | {_fmt(x.get('score'), '{:.3f}')} | "
-            f"{_fmt(x.get('heldout_shrink'), '{:.3f}')} | {'**yes**' if x.get('significant') else 'no'} |"
+            ("datasheet model", _num(g.get("datasheet"))),
+            ("re-identified (before)", _num(g.get("before"))),
+            ("with the found effect(s) (after)", _num(g.get("after"))),
+            ("unexplained (after / before)", _num(g.get("unexplained"))),
+            (
+                "closed-loop velocity NRMSE",
+                f"{_num(cl.get('nrmse_before'))} -> {_num(cl.get('nrmse_after'))}"
+                if cl
+                else "- (no protocol in the recording)",
+            ),
+        ]
+        note = ""
+        if (g.get("before") or 0) > (g.get("datasheet") or math.inf):
+            note = (
+                "<p style='font-size:12px'>The re-identified model does worse than the datasheet on the held-out "
+                "samples: it was fitted on the other segments, and what it learnt there does not carry over. "
+                "The friction differs between segments (with position, time or direction): an effect the "
+                "nominal model lacks, not a wrong datasheet.</p>"
+            )
+        head = f"top effect: {html.escape(top)}" + (
+            f" - found: {html.escape(', '.join(doc['found']))}" if doc.get("found") else ""
+        )
+        self.diag_summary.content = (
+            f"<p><b>{head}</b></p>" + _table_html(("gap: " + g.get("metric", ""), "value"), rows, numeric=(1,)) + note
+        )
+        ranking = [
+            (
+                x["name"],
+                x.get("channel") or "-",
+                _num(x.get("score")),
+                _num(x.get("heldout_shrink"), floor=-10.0),
+                "yes" if x.get("significant") else "no",
+            )
             for x in doc.get("effects", [])
         ]
-        self.diag_rank.content = (
-            "**Ranking**\n\n| effect | channel | score | shrink | significant |\n|---|---|---|---|---|\n"
-            + "\n".join(rows)
+        self.diag_rank.content = "<p><b>Ranking</b> (shrink: share of the held-out gap the effect closes)</p>" + (
+            _table_html(("effect", "channel", "score", "shrink", "significant"), ranking, numeric=(2, 3))
         )
         where = [
-            f"| {_md(x.get('where'))} | {_md(x.get('kind'))} | {_fmt(x.get('share'), '{:.2f}')} | "
-            + "#" * max(0, min(10, round(10 * float(x.get("share") or 0.0))))
-            + " |"
+            (
+                x.get("where") or "-",
+                x.get("kind") or "-",
+                _num(x.get("share")),
+                "#" * max(0, min(10, round(10 * float(x.get("share") or 0.0)))),
+            )
             for x in doc.get("locations", [])
         ]
         self.diag_where.content = (
-            "**Where the gap lies** (share of the re-identified model's residual)\n\n"
-            "| where | kind | share | |\n|---|---|---|---|\n" + "\n".join(where)
+            "<p><b>Where the gap lies</b> (share of the re-identified model's residual)</p>"
+            + _table_html(("where", "kind", "share", ""), where, numeric=(2,))
             if where
             else ""
         )
@@ -809,7 +869,9 @@ class Panel:
         self._report_figures(doc, series)
         self.diag_bar.value = 100.0
         self.diag_status.content = (
-            f"diagnosis of **{name}**: done in {doc.get('elapsed_s') or 0.0:.1f} s - top effect: {top}"
+            f"diagnosis of **{name}**: done in {time.perf_counter() - t0:.1f} s from the click "
+            f"(the diagnosis itself {doc.get('elapsed_s') or 0.0:.1f} s; the rest starts its process)"
+            f" - top effect: {top}"
         )
 
     def _plot_diagnosis(self, series: dict) -> None:
@@ -821,7 +883,7 @@ class Panel:
         idx = np.arange(len(t)) if moving is None else np.flatnonzero(moving)
         idx = idx[:: max(1, math.ceil(len(idx) / PLOT_POINTS))]  # standstill left out, as in the metric
         after = series.get("u_after", series["u_nominal"])
-        self.diag_residual.data = (t[idx], u[idx] - series["u_nominal"][idx], u[idx] - after[idx])
+        _set_data(self.diag_residual, (t[idx], u[idx] - series["u_nominal"][idx], u[idx] - after[idx]))
         self.diag_residual.visible = True
         k = max(1, math.ceil(len(t) / PLOT_POINTS))
         sims = series.get("omega_sim_before"), series.get("omega_sim_after")
@@ -829,7 +891,7 @@ class Panel:
             self.diag_loop.visible = False
             return
         n = min(len(t), len(sims[0]), len(sims[1]))
-        self.diag_loop.data = tuple(np.asarray(a[:n:k], float) for a in (t, series["omega"], *sims))
+        _set_data(self.diag_loop, tuple(np.asarray(a[:n:k], float) for a in (t, series["omega"], *sims)))
         self.diag_loop.visible = True
 
     def _report_figures(self, doc: dict, series: dict) -> None:
@@ -1017,16 +1079,13 @@ class Panel:
         self.trip_banner.visible = self.trip_ack.visible = bool(trip)
         ident = st.get("identification") or {}
         self.ident_bar.value = 100.0 * float(ident.get("progress", 0.0))
+        self.ident_text.content = f"<div data-display='ident'>{html.escape(_ident_text(st, self._ident_s))}</div>"
         tr = st.get("training") or {}
         if tr.get("state") == "running":
             self.train_bar.value = min(99.0, 5.0 * tr.get("epoch", 0))
-            self.train_text.content = f"epoch {tr.get('epoch')} - SSE {tr.get('sse') or 0:.3e} A^2"
         elif tr.get("state") == "done":
             self.train_bar.value = 100.0
-            self.train_text.content = (
-                f"done: {tr['epochs']} epochs to within 1 % of the final SSE "
-                f"{tr['final_sse']:.3e} A^2 ({tr['epoch']} run)"
-            )
+        self.train_text.content = f"<div data-display='training'>{html.escape(_training_text(st))}</div>"
         self.trip_text.content = f"error: {st['error']}" if st.get("error") else ""
         caps = st.get("captures") or []
         if caps:
@@ -1047,7 +1106,8 @@ class Panel:
             if net:
                 w = make_weights(net["W1"], net["W2"], net["mask"])
                 pts = (ident_obj.omega_rps, ident_obj.current_A) if ident_obj is not None else (None, None)
-                self.curve.data = friction_curve(w, *pts)
+                _set_data(self.curve, friction_curve(w, *pts))
+                self.weights_html.content = _weights_html(net)
 
     def _put(self, key, handle, value) -> None:
         """Write ``value`` to ``handle`` only when the server's value changed since the last
@@ -1122,8 +1182,65 @@ class Panel:
         return f"<table style='width:100%;font-size:12px;border-collapse:collapse'>{cells}</table>"
 
 
-def _fmt(v, fmt: str = "{:.3g}") -> str:
-    return "-" if v is None else fmt.format(v)
+def _duration(s: float) -> str:
+    s = max(0.0, s)
+    return f"{s:.0f} s" if s < 90 else f"{s // 60:.0f} min {s % 60:02.0f} s"
+
+
+def _ident_text(st: dict, planned_s: float) -> str:
+    """Where the identification stands: percentage and wall time left, or its result."""
+    ident = st.get("identification") or {}
+    if st.get("mode") == "identify":
+        p = float(ident.get("progress", 0.0))
+        rtf = float(st.get("realtime_factor") or 0.0)
+        left = f"about {_duration((1.0 - p) * planned_s / rtf)} left" if rtf > 0 and p > 0 else "starting"
+        return f"{100 * p:.0f} % of {planned_s:.0f} s simulated - {left} at x{st.get('speed')}"
+    if ident.get("pairs"):
+        return f"done: {ident['pairs']} velocity-current pairs (Train uses them)"
+    return "not run: Identify sweeps constant velocities and measures the current each needs"
+
+
+def _training_text(st: dict) -> str:
+    tr = st.get("training") or {}
+    state = tr.get("state")
+    if state == "running":
+        return f"epoch {tr.get('epoch')}: sum of squared errors {tr.get('sse') or 0:.3g} A^2"
+    if state == "done":
+        net = (st.get("params") or {}).get("network") or {}
+        in_use = net.get("W1") == tr.get("W1") and net.get("W2") == tr.get("W2")
+        return (
+            f"done after {tr['epoch']} epochs: sum of squared errors {tr['final_sse']:.3g} A^2 "
+            f"(within 1 % of that after {tr['epochs']}). "
+            + (
+                "The trained weights are in use."
+                if in_use
+                else "The trained weights are not in use until you press Apply trained weights."
+            )
+        )
+    if state in ("failed", "cancelled"):
+        return f"training {state}" + (f": {tr['error']}" if tr.get("error") else "")
+    return "not trained: Train fits the network to the identification's pairs"
+
+
+def _table_html(head: tuple[str, ...], rows: list[tuple], numeric: tuple[int, ...] = ()) -> str:
+    """A small table with its columns apart and numbers right-aligned."""
+
+    def cell(i, v, tag="td"):
+        align = "right" if i in numeric else "left"
+        return f"<{tag} style='text-align:{align};padding:1px 6px;vertical-align:top'>{html.escape(str(v))}</{tag}>"
+
+    h = "".join(cell(i, v, "th") for i, v in enumerate(head))
+    body = "".join("<tr>" + "".join(cell(i, v) for i, v in enumerate(r)) + "</tr>" for r in rows)
+    return f"<table style='font-size:12px;border-collapse:collapse'><tr>{h}</tr>{body}</table>"
+
+
+def _num(v, floor: float | None = None) -> str:
+    """A number for reading: 3 significant digits, '< floor' below a bound."""
+    if v is None:
+        return "-"
+    if floor is not None and v < floor:
+        return f"< {floor:g}"
+    return f"{v:.3g}"
 
 
 def _md(v) -> str:
@@ -1166,4 +1283,34 @@ def _plot(
         up.Series(label="t [s]"),
         *(up.Series(label=lb, stroke=c, width=width) for lb, c in zip(labels, colors, strict=True)),
     )
-    return gui.add_uplot((z, *[z for _ in labels]), series, title=title, aspect=aspect, scales=LIN, visible=visible)
+    return gui.add_uplot(
+        (z, *[z for _ in labels]), series, title=title, aspect=aspect, scales=LIN, axes=_AXES, visible=visible
+    )
+
+
+def _set_data(plot, data: tuple[np.ndarray, ...]) -> None:
+    """Data with gaps (NaN) and a y axis fitted to its finite values. uPlot takes NaN for a
+    number: its own auto range over a series with a gap comes out NaN and nothing is drawn;
+    the canvas skips the NaN points of a fixed range."""
+    ys = np.concatenate([np.asarray(a, float).ravel() for a in data[1:]]) if len(data) > 1 else np.zeros(0)
+    ys = ys[np.isfinite(ys)]
+    lo, hi = (float(ys.min()), float(ys.max())) if ys.size else (-1.0, 1.0)
+    pad = 0.08 * (hi - lo) if hi > lo else max(abs(hi), 1e-3) * 0.5
+    plot.scales = {"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=False, range=(lo - pad, hi + pad))}
+    plot.data = data
+
+
+def _weights_html(net: dict) -> str:
+    """The network's weights to 4 significant digits, pruned ones marked."""
+    names = ("Stribeck", "viscous", "sign")
+    rows = "".join(
+        f"<tr><td>{n}</td>"
+        + "".join(
+            f"<td style='text-align:right'>{net['W1'][i][j]:.4g}{'' if net['mask'][i][j] else ' (pruned)'}</td>"
+            for j in range(2)
+        )
+        + f"<td style='text-align:right'>{net['W2'][i]:.4g}</td></tr>"
+        for i, n in enumerate(names)
+    )
+    head = "<tr><th></th><th>W1 w_k [1/rps]</th><th>W1 w_k-1 [1/rps]</th><th>W2 [A]</th></tr>"
+    return f"<table style='font-size:12px;border-spacing:8px 2px' data-display='weights'>{head}{rows}</table>"

@@ -147,9 +147,12 @@ def prepare(tr: Trace) -> Recording:
     if np.max(dt) > 5 * step:
         k = int(np.argmax(dt))
         raise DataError(f"a gap in time of {dt[k]:.4g} s at row {k + 1}: the recording is not continuous")
-    duration = cols["t"][-1] - cols["t"][0]
-    if duration < MIN_DURATION_S:
-        raise DataError(f"the recording is {duration:.2f} s long: the diagnosis needs at least {MIN_DURATION_S:.0f} s")
+    duration = cols["t"][-1] - cols["t"][0] + step  # n samples cover n sample intervals
+    if duration < MIN_DURATION_S - 0.5 * step:  # short by more than a sample
+        raise DataError(
+            f"the recording covers {duration:.4g} s ({n} samples at {rate:.0f} Hz): "
+            f"the diagnosis needs at least {MIN_DURATION_S:g} s"
+        )
     m = round(rate / WORK_RATE_HZ)
     if m > 1:  # interval means down to 1 kHz
         n_out = n // m
