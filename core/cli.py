@@ -226,7 +226,7 @@ def cmd_bench_server(args) -> None:
     d = bench_server(seconds=args.seconds)
     text = format_bench_server(d)
     if args.browsers:
-        from server.bench_panel import bench_panel, format_bench_panel
+        from web.bench_panel import bench_panel, format_bench_panel
 
         d["panel"] = bench_panel(n_browsers=args.browsers, animate_3d=args.animate_3d, nice=not args.browsers_not_niced)
         text += "\n" + format_bench_panel(d["panel"])
@@ -297,8 +297,9 @@ def cmd_gap_benchmark(args) -> None:
 
 def cmd_serve(args) -> None:
     from server.main import serve
+    from web.panel import make_panel
 
-    serve(args)
+    serve(args, panel=make_panel)
 
 
 def _rig_options(s) -> None:

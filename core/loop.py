@@ -20,16 +20,13 @@ import numpy as np
 from numba import njit
 
 from core.control import KIND, NFLGains, PIDGains, PIGains
-from core.control.nfl import nfl_step
-from core.control.open_loop import open_loop_step
-from core.control.pi import pi_step
-from core.control.pid import pid_step
 from core.errors import ParameterError
 from core.friction import FrictionModel
 from core.network.model import PAPER_WEIGHTS, f_hat
 from core.params import GAIN_SETS, IDENTIFY_PI_GAINS, NOMINAL_FRICTION, NOMINAL_RIG, NetworkWeights, RigParams
 from core.reference import PAPER_REFERENCE, SINE_RESYNC_STEPS, kernel_table, reference_step
 from core.rig import P_DT, plant_vector, rig_step
+from core.step import controller_step, registers
 from core.trace import Trace
 
 # controller parameter vector
@@ -41,36 +38,6 @@ S_INTEG, S_FILT = range(2)
 # rows of the block output
 OUT_THETA, OUT_OMEGA, OUT_U, OUT_FHAT, OUT_FRICTION, OUT_OMEGA_REF, OUT_THETA_REF = range(7)
 OPEN_LOOP, PI, PID, NFL = KIND["open_loop"], KIND["pi"], KIND["pid"], KIND["nfl"]
-
-
-@njit(cache=True)
-def controller_step(ckind, cp, e, e_theta, dw_ref, fh, integ, filt, u_ref, dt):
-    """The chosen controller's command: velocity error ``e`` [rps], position error
-    ``e_theta`` [rev], reference acceleration [rps/s], friction estimate ``fh`` [A],
-    integral and filter states [A], open-loop reference ``u_ref`` [A] ->
-    (u [A], integral [A], filter state [A])."""
-    if ckind == 3:
-        return nfl_step(e, e_theta, dw_ref, fh, cp[0], cp[4], cp[5], cp[6]), integ, filt
-    if ckind == 2:
-        return pid_step(e, integ, filt, cp[0], cp[1], cp[2], cp[3], cp[6], dt)
-    if ckind == 1:
-        u, integ = pi_step(e, integ, cp[0], cp[1], cp[6], dt)
-        return u, integ, filt
-    return open_loop_step(u_ref, cp[6]), integ, filt
-
-
-@njit(cache=True)
-def registers(plant, fp, cp, W1, W2, rp):
-    """The loop's parameter arrays as tuples (registers): LLVM cannot prove that the arrays
-    do not alias a block's output and would reload them on every step otherwise."""
-    return (
-        (plant[0], plant[1], plant[2], plant[3]),
-        (fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7]),
-        (cp[0], cp[1], cp[2], cp[3], cp[4], cp[5], cp[6]),
-        ((W1[0, 0], W1[0, 1]), (W1[1, 0], W1[1, 1]), (W1[2, 0], W1[2, 1])),
-        (W2[0], W2[1], W2[2]),
-        (rp[0], rp[1], rp[2], rp[3]),
-    )
 
 
 @njit(cache=True, nogil=True)

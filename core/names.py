@@ -16,6 +16,9 @@ SIGNAL_UNITS: dict[str, str] = {
     "omega_motor": "rps",
 }
 
+CAPTURE_SIGNALS = ("u", "omega", "omega_ref", "theta", "theta_ref", "x", "i", "friction_hat", "error")
+"""what a TRACE capture can record (the loop's signals; ``friction`` is the simulation's own)"""
+CONTROLLERS = ("open_loop", "pi", "pid", "nfl")
 MODES = ("idle", "identify", "train", "track")
 REFERENCES = ("paper", "sine", "constant", "step")
 GAIN_SET_NAMES = {"sim": "paper-sim", "exp": "paper-exp"}

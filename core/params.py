@@ -15,6 +15,11 @@ import numpy as np
 from core.control.gains import NFLGains, PIDGains, PIGains
 from core.friction import Tustin
 
+W1_LIMIT_PER_RPS = 1e7
+"""|W1| bound of a live network weight [1/rps]"""
+W2_LIMIT_A = 1e3
+"""|W2| bound of a live network weight [A]"""
+
 
 @dataclass(frozen=True)
 class RigParams:

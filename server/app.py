@@ -14,9 +14,11 @@ import io
 import json
 import logging
 import math
+from collections.abc import Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlsplit
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, WebSocket
@@ -57,6 +59,9 @@ class ServeConfig:
     paramsets: Path = Path("paramsets")
     panel_port: int | None = None
     """the viser panel's port; None = no panel"""
+    panel: Callable[..., Any] | None = None
+    """builds the panel: ``panel(lt, hub, cfg)`` -> an object with ``stop()``; handed in by the
+    entry point (``core.cli``), so the server never imports the page"""
     allowed_origins: tuple[str, ...] = ()
     """extra origins (scheme://host:port) allowed on the websocket, beyond loopback and host"""
 
@@ -110,18 +115,8 @@ def create_app(cfg: ServeConfig) -> FastAPI:
             await asyncio.sleep(0.01)
         app.state.hub, app.state.loop, app.state.clients = hub, lt, {}
         app.state.panel = None
-        if cfg.panel_port is not None:
-            from web.panel import Panel
-
-            app.state.panel = Panel(
-                lt,
-                hub,
-                host=cfg.host,
-                port=cfg.panel_port,
-                token=cfg.token,
-                recordings=cfg.recordings,
-                paramsets=cfg.paramsets,
-            )
+        if cfg.panel_port is not None and cfg.panel is not None:
+            app.state.panel = cfg.panel(lt, hub, cfg)
         try:
             yield
         finally:

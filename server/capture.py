@@ -107,6 +107,7 @@ class CaptureEngine:
         self.captures: dict[int, Capture] = {}
         self._next_id = 1
         self._history: deque[Trace] = deque()
+        self._history_n = 0  # samples in _history (a running count: summing 2000 blocks each block cost the loop)
         self._prev_values: dict[str, float] = {}
         self.writer = WriterProcess()
 
@@ -246,9 +247,9 @@ class CaptureEngine:
 
     def _remember(self, tr: Trace) -> None:
         self._history.append(tr)
-        total = sum(len(h) for h in self._history)
-        while self._history and total - len(self._history[0]) >= HISTORY_S / self.dt:
-            total -= len(self._history.popleft())
+        self._history_n += len(tr)
+        while self._history and self._history_n - len(self._history[0]) >= HISTORY_S / self.dt:
+            self._history_n -= len(self._history.popleft())
         self._prev_values = {k: float(v[-1]) for k, v in tr.signals.items()}
 
     def _name(self, c: Capture) -> str:

@@ -12,7 +12,9 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from core.control import GAIN_RANGES, GAIN_UNITS
-from core.params import NOMINAL_RIG
+from core.names import CAPTURE_SIGNALS, CONTROLLERS, MODES
+from core.params import NOMINAL_RIG, W1_LIMIT_PER_RPS, W2_LIMIT_A
+from core.standin import CATALOGUE
 
 Finite = {"allow_inf_nan": False}
 
@@ -40,10 +42,7 @@ class GainsPatch(Strict):
     nfl: NFLGainsPatch | None = None  # type: ignore[valid-type]
 
 
-W1_LIMIT = 1e7
-"""|W1| bound [1/rps]"""
-W2_LIMIT = 1e3
-"""|W2| bound [A]"""
+W1_LIMIT, W2_LIMIT = W1_LIMIT_PER_RPS, W2_LIMIT_A
 U_REF_LIMIT_A = NOMINAL_RIG.i_max_A
 """|open-loop current reference| bound [A]: the amplifier's clamp"""
 W1Value = Annotated[float, Field(ge=-W1_LIMIT, le=W1_LIMIT, description="input weight [1/rps]")]
@@ -51,8 +50,31 @@ W2Value = Annotated[float, Field(ge=-W2_LIMIT, le=W2_LIMIT, description="output 
 MaskValue = Literal[0, 1]
 
 
+class WeightItem(Strict):
+    """One element of the network: ``W1[row][col]`` [1/rps], ``W2[row]`` [A] or
+    ``mask[row][col]`` (0 pruned, 1 in use). Elements are merged into the weights in use on
+    the loop thread, so two edits of different elements from two pages both land."""
+
+    which: Literal["W1", "W2", "mask"]
+    row: int = Field(ge=0, le=2, description="neuron: 0 Stribeck, 1 viscous, 2 sign")
+    col: int | None = Field(None, ge=0, le=1, description="input: 0 omega_k, 1 omega_k-1 (W1 and mask)")
+    value: float
+
+    @model_validator(mode="after")
+    def _fits(self):
+        if (self.col is None) != (self.which == "W2"):
+            raise ValueError(f"{self.which} needs {'no col' if self.which == 'W2' else 'row and col'}")
+        limit = {"W1": W1_LIMIT, "W2": W2_LIMIT}.get(self.which)
+        if limit is not None and not -limit <= self.value <= limit:
+            raise ValueError(f"{self.which}[{self.row}] = {self.value} is outside +-{limit:g}")
+        if self.which == "mask" and self.value not in (0, 1):
+            raise ValueError("a mask element is 0 or 1")
+        return self
+
+
 class NetworkPatch(Strict):
-    """Rows: Stribeck, viscous, sign neuron; columns: omega_k, omega_{k-1}."""
+    """Rows: Stribeck, viscous, sign neuron; columns: omega_k, omega_{k-1}. Whole matrices,
+    and/or ``items`` (single elements, applied after them, in order)."""
 
     W1: (
         Annotated[list[Annotated[list[W1Value], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)]
@@ -65,6 +87,7 @@ class NetworkPatch(Strict):
         ]
         | None
     ) = None
+    items: Annotated[list[WeightItem], Field(min_length=1, max_length=12)] | None = None
 
 
 class PaperRef(Strict):
@@ -99,23 +122,11 @@ class LimitsPatch(Strict):
     travel_limit_m: float | None = Field(None, gt=0.0, le=0.15, description="soft travel limit [m]")
 
 
-Controller = Literal["open_loop", "pi", "pid", "nfl"]
+Controller = Literal[CONTROLLERS]
 Speed = Literal["1", "10", "max"]
 
 
-EffectName = Literal[
-    "dynamic_friction",
-    "position_friction",
-    "direction_asymmetry",
-    "cogging",
-    "string_compliance",
-    "backlash",
-    "current_lag",
-    "velocity_sensing",
-    "time_delay",
-    "thermal_drift",
-    "payload",
-]
+EffectName = Literal[tuple(CATALOGUE)]
 EffectParams = dict[Annotated[str, Field(max_length=40)], float | int | str]
 
 
@@ -146,7 +157,7 @@ class ParamsPatch(Strict):
 
 
 class ModeRequest(Strict):
-    mode: Literal["idle", "identify", "train", "track"]
+    mode: Literal[MODES]
     controller: Controller | None = Field(None, description="for track; default: the current one")
     reference: Reference | None = Field(None, description="for track; default: the current one")
 
@@ -182,7 +193,7 @@ class LoadParamsetOp(Strict):
     name: str = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")
 
 
-SignalName = Literal["u", "omega", "omega_ref", "theta", "theta_ref", "x", "i", "friction_hat", "error"]
+SignalName = Literal[CAPTURE_SIGNALS]
 
 
 class ImmediateTrigger(Strict):
@@ -198,7 +209,7 @@ class LevelTrigger(Strict):
 
 class ModeTrigger(Strict):
     kind: Literal["mode"]
-    to: Literal["idle", "identify", "train", "track"]
+    to: Literal[MODES]
 
 
 class CycleTrigger(Strict):
@@ -213,7 +224,7 @@ class CaptureRequest(Strict):
     """A TRACE capture. The file holds ``length_s`` of samples, of which the first
     ``pretrigger_s`` come before the trigger instant."""
 
-    signals: Annotated[list[SignalName], Field(min_length=1, max_length=9)] = Field(
+    signals: Annotated[list[SignalName], Field(min_length=1, max_length=len(CAPTURE_SIGNALS))] = Field(
         default_factory=lambda: ["u", "omega", "omega_ref", "theta", "x", "i", "friction_hat"]
     )
     decimation: int = Field(1, ge=1, le=10000, description="1 = every 1e-4 s sample; n = the mean of each n samples")

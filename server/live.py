@@ -7,6 +7,8 @@ import json
 from dataclasses import dataclass, field, fields, replace
 from functools import lru_cache
 
+import numpy as np
+
 from core.control import NFLGains, PIDGains, PIGains
 from core.errors import ParameterError
 from core.network.model import PAPER_WEIGHTS, make_weights
@@ -81,11 +83,14 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
     if p.network is not None:
         w = s.weights
         n = p.network
-        out["weights"] = make_weights(
-            n.W1 if n.W1 is not None else w.W1,
-            n.W2 if n.W2 is not None else w.W2,
-            n.mask if n.mask is not None else w.mask,
-        )
+        arrays = {
+            "W1": np.array(n.W1 if n.W1 is not None else w.W1, dtype=float),
+            "W2": np.array(n.W2 if n.W2 is not None else w.W2, dtype=float),
+            "mask": np.array(n.mask if n.mask is not None else w.mask, dtype=float),
+        }
+        for it in n.items or ():
+            arrays[it.which][(it.row,) if it.col is None else (it.row, it.col)] = it.value
+        out["weights"] = make_weights(arrays["W1"], arrays["W2"], arrays["mask"].astype(int))
     if p.reference is not None:
         out["reference_doc"] = p.reference.model_dump()
         _ = replace(s, reference_doc=out["reference_doc"]).reference  # builds it: validates

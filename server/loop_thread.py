@@ -52,6 +52,8 @@ CYCLE_HISTORY = 200
 """cycles of RMS error the state lists (the latest)"""
 LATENESS_WINDOW = 2000
 """blocks over which lateness percentiles are taken"""
+LATENESS_EVERY_S = 0.2
+"""the lateness percentiles in the state are this fresh [s]"""
 
 
 class CommandError(StribeckError):
@@ -131,6 +133,8 @@ class LoopThread(threading.Thread):
         self.capture = CaptureEngine(recordings, rig.dt_s)
         self._pending_events: list[dict] = []
         self._snap: dict = {}
+        self._lat_stats: dict = {}
+        self._lat_at = 0.0
         self._snap_wall = 0.0
         self._mode_to: str | None = None
         self._source = "api"
@@ -534,8 +538,23 @@ class LoopThread(threading.Thread):
         return starts
 
     # --- state -----------------------------------------------------------------------------
+    def _lateness_stats(self) -> dict:
+        """Percentiles of the lateness window [ms], recomputed at most every LATENESS_EVERY_S:
+        sorting 2000 values for each 4 ms snapshot was a measurable share of the loop."""
+        now = time.perf_counter()
+        if now - self._lat_at >= LATENESS_EVERY_S or not self._lat_stats:
+            lat = np.array(self._lateness) * 1e3 if self._lateness else np.zeros(1)
+            p50, p99 = np.percentile(lat, (50, 99))
+            self._lat_stats = {
+                "lateness_p50_ms": float(p50),
+                "lateness_p99_ms": float(p99),
+                "lateness_max_ms": float(lat.max()),
+                "lateness_window_blocks": len(self._lateness),
+            }
+            self._lat_at = now
+        return self._lat_stats
+
     def _snapshot(self, tr: Trace) -> dict:
-        lat = np.array(self._lateness) * 1e3 if self._lateness else np.zeros(1)
         rtf, sps = 0.0, 0.0
         if len(self._rate) > 1:
             (w0, s0), (w1, s1) = self._rate[0], self._rate[-1]
@@ -557,10 +576,7 @@ class LoopThread(threading.Thread):
             "speed": self.s.speed,
             "realtime_factor": rtf,
             "steps_per_s": sps,
-            "lateness_p50_ms": float(np.percentile(lat, 50)),
-            "lateness_p99_ms": float(np.percentile(lat, 99)),
-            "lateness_max_ms": float(lat.max()),
-            "lateness_window_blocks": len(self._lateness),
+            **self._lateness_stats(),
             "blocks": self.blocks,
             "loop_cpu_s": self.cpu_s,
             "commands_applied": self.commands_applied,

@@ -62,7 +62,8 @@ def make_server(cfg: ServeConfig, log_level: str = "warning") -> Server:
     return Server(config)
 
 
-def serve(args) -> int:
+def serve(args, panel=None) -> int:
+    """``stribeck serve``; ``panel`` builds the page (see ``ServeConfig.panel``)."""
     # a short switch interval lets the loop thread take the interpreter back promptly
     # from the API's threads, keeping block lateness well under a millisecond
     sys.setswitchinterval(0.0005)
@@ -75,6 +76,7 @@ def serve(args) -> int:
         recordings=Path(args.recordings),
         paramsets=Path(args.paramsets),
         panel_port=None if args.no_panel else args.panel_port,
+        panel=panel,
     )
     server = make_server(cfg)
     server.announce = f"stribeck: API on http://{cfg.host}:{cfg.port}/api (docs: /docs, websocket: /ws)" + (

@@ -48,4 +48,3 @@ def served(tmp_path):
     with running_server(tmp_path, panel_port=free_port()) as (base, server):
         panel = app_of(server).state.panel
         yield base, f"http://127.0.0.1:{panel.port}", tmp_path
-

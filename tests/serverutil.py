@@ -34,6 +34,10 @@ def running_server(tmp_path, **kw):
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
+    if kw.get("panel_port") is not None:
+        from web.panel import make_panel
+
+        kw.setdefault("panel", make_panel)
     cfg = ServeConfig(port=port, paramsets=tmp_path / "paramsets", recordings=tmp_path / "recordings", **kw)
     server = make_server(cfg)
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)

@@ -1,12 +1,13 @@
 """The panel in a real browser: Playwright drives Debian's chromium against a served page."""
 
+import re
 import time
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
-from pagekit import ARTIFACTS, T, gain_box, open_page, until
+from pagekit import ARTIFACTS, T, charts, gain_box, open_page, until
 from serverutil import wait_state
 
 
@@ -70,6 +71,8 @@ def test_track_fills_the_rms_display_and_stop_zeroes_the_current(browser, served
         what="the cycle RMS display",
     )
     assert float(display(page, "mean-rms")) == pytest.approx(0.76, rel=0.15)
+    rms = charts(page)["tracking: RMS error per cycle (Table 1)"]  # the history, as in Table 1
+    assert rms["n"] >= 2 and rms["data_y_max"] == pytest.approx(0.76, rel=0.15)
     page.get_by_role("button", name="STOP").click()
     st = wait_state(base, lambda s: s["mode"] == "idle")
     assert st["signals"]["u"] == 0.0
@@ -209,6 +212,13 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     elapsed = time.monotonic() - t0
     page.get_by_text("closed-loop velocity NRMSE").first.wait_for(timeout=T)
     page.get_by_text("current residual").first.wait_for(timeout=T)
+    page.get_by_text("from the click").first.wait_for(timeout=T)  # the wall time the user waited
+    ranking = page.locator("xpath=//b[normalize-space()='Ranking']/following::table[1]")
+    shrinks = [r.split("\t")[3] for r in ranking.inner_text().splitlines()[1:]]
+    assert shrinks and all(re.fullmatch(r"< -10|-?[0-9.]+(e[-+][0-9]+)?", x) for x in shrinks), shrinks
+    assert all(len(x.lstrip("-").replace(".", "").lstrip("0")) <= 3 for x in shrinks if x != "< -10"), shrinks
+    residual = charts(page)["current residual (moving samples)"]
+    assert any(v.startswith(("-", "\u2212")) for v in residual["y_labels"]), residual["y_labels"]
     ARTIFACTS.mkdir(exist_ok=True)
     page.get_by_text("Where the gap lies").first.scroll_into_view_if_needed()
     page.screenshot(path=str(ARTIFACTS / "diagnose.png"))

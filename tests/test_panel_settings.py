@@ -155,3 +155,29 @@ def test_the_header_names_what_runs_now_and_what_track_runs(browser, served):
     assert "for Track: nfl" in page.locator("[data-display='status']").inner_text()
     httpx.post(f"{base}/api/stop").raise_for_status()
     page.close()
+
+
+def test_two_quick_weight_edits_from_two_pages_both_land(browser, served):
+    base, url, _ = served
+    a, b = open_page(browser, url), open_page(browser, url)
+    for p in (a, b):
+        p.get_by_role("tab", name="Network").click()
+
+    def w1_field(page, i, j):
+        return page.locator(f"xpath=//label[normalize-space()='W1[{i}][{j}]']/following::input[1]")
+
+    fa, fb = w1_field(a, 0, 0), w1_field(b, 1, 0)  # two weights in use (not pruned)
+    fa.wait_for(timeout=T)
+    fb.wait_for(timeout=T)
+    fa.fill("2.5")
+    fb.fill("0.0008")  # within the first edit's hold: each sends its own element
+    until(
+        lambda: (w := httpx.get(f"{base}/api/params").json()["network"]["W1"])[0][0] == 2.5 and w[1][0] == 0.0008,
+        what="both W1 edits on the server",
+    )
+    time.sleep(1.0)
+    w = httpx.get(f"{base}/api/params").json()["network"]["W1"]
+    assert w[0][0] == 2.5 and w[1][0] == 0.0008
+    assert w[2][1] == pytest.approx(11308.0, rel=1e-3)  # the others kept
+    a.close()
+    b.close()

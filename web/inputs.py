@@ -48,6 +48,35 @@ def fmt_value(v: float) -> str:
     return f"{v:.6g}"
 
 
+class Html:
+    """viser's HTML element with the side padding and font size of its markdown, so tables
+    and lines line up with the rest of the panel."""
+
+    STYLE = "padding:0 0.65em;font-size:13px"
+
+    def __init__(self, gui, content: str = "", visible: bool = True) -> None:
+        self._h = gui.add_html(self._wrap(content), visible=visible)
+
+    def _wrap(self, content: str) -> str:
+        return f"<div style='{self.STYLE}'>{content}</div>" if content else ""
+
+    @property
+    def content(self) -> str:
+        return self._h.content
+
+    @content.setter
+    def content(self, value: str) -> None:
+        self._h.content = self._wrap(value)
+
+    @property
+    def visible(self) -> bool:
+        return self._h.visible
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        self._h.visible = value
+
+
 class LiveInput:
     """One live setting: a slider (``span`` given) or a number field, its refusal line, and
     the debounced path to the server. ``lo``/``hi`` are the server's range [the setting's
@@ -79,7 +108,7 @@ class LiveInput:
             self.handle = gui.add_number(label, v0, step=step, hint=hint)
             if decimals is not None:  # shown; viser derives 4 from a 1e-4 step, and 8.87e-5 would read 0.0001
                 self.handle.precision = decimals
-        self.note = gui.add_html("", visible=False)
+        self.note = Html(gui, "", visible=False)
         self._lock = threading.RLock()
         self._server: float | None = None
         self._pending: tuple[float, object] | None = None

@@ -25,7 +25,6 @@ import shutil
 import tempfile
 import threading
 import time
-import typing
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +35,7 @@ from pydantic import ValidationError
 from core.control import GAIN_RANGES, GAIN_UNITS
 from core.errors import DataError, StribeckError
 from core.experiments.identify import planned_duration_s
+from core.names import CAPTURE_SIGNALS, CONTROLLERS, MODES, REFERENCES
 from core.network.model import make_weights
 from core.recording.view import csv_bytes
 from core.recording.view import view as view_recordings
@@ -46,7 +46,7 @@ from server.capture import RECORDING_NAME
 from server.hub import Hub
 from server.loop_thread import CommandError, LoopThread
 from server.paramsets import ParamSets, diff
-from web.inputs import LiveInput
+from web.inputs import Html, LiveInput
 from web.plots import RollingEnvelope, friction_curve
 from web.scene import RigScene
 
@@ -65,7 +65,7 @@ SCENE_EVERY = 2
 """the 3-D view moves at SYNC_HZ / SCENE_EVERY: every change re-renders it in every browser"""
 LIN = {"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)}
 """uPlot treats x as a date unless told"""
-SIGNALS = list(typing.get_args(cm.SignalName))
+SIGNALS = list(CAPTURE_SIGNALS)
 GAIN_STEPS = {"kp": 1e-4, "ki": 1e-3, "kd": 1e-4, "n": 1.0, "kv": 1.0}
 SLIDER_MAX = {
     ("pid", "kp"): 0.1,
@@ -199,7 +199,7 @@ class Panel:
         gui.main_panel.set_width(MAIN_WIDTH_PX)
         gui.add_markdown("**stribeck** - simulated robot drive with friction")
         self._build_header(gui)
-        self.display = gui.add_html(self._display_html({}))
+        self.display = Html(gui, self._display_html({}))
         tabs = gui.add_tab_group()
         with tabs.add_tab("Experiment"):
             self._build_experiment(gui)
@@ -226,10 +226,10 @@ class Panel:
 
     def _build_header(self, gui) -> None:
         """Seen from every tab: what runs now, and a trip until it is acknowledged."""
-        self.trip_banner = gui.add_html("", visible=False)
+        self.trip_banner = Html(gui, "", visible=False)
         self.trip_ack = gui.add_button("Acknowledge trip", color="red", visible=False)
         self.trip_ack.on_click(lambda e: self._send(e.client, cm.AckTripOp(op="ack_trip")))
-        self.status = gui.add_html(self._status_html({}))
+        self.status = Html(gui, self._status_html({}))
 
     def _build_experiment(self, gui) -> None:
         self.mode_buttons = gui.add_button_group("Mode", ("Identify", "Train", "Track"))
@@ -240,12 +240,12 @@ class Panel:
         self.home_button.on_click(lambda e: self._send(e.client, cm.HomeOp(op="home")))
         self.controller = gui.add_dropdown(
             "Controller for Track",
-            ("pid", "nfl", "pi", "open_loop"),
+            CONTROLLERS,
             initial_value="nfl",
             hint="the controller Track runs; the header shows the one running now",
         )
         self.controller.on_update(self._on_controller)
-        self.ref_kind = gui.add_dropdown("Reference", ("paper", "sine", "constant", "step"), initial_value="paper")
+        self.ref_kind = gui.add_dropdown("Reference", REFERENCES, initial_value="paper")
         self.ref_amp = gui.add_number("Amplitude [rps]", 12.0, step=0.1, visible=False)
         self.ref_freq = gui.add_number("Frequency [rad/s]", 2.5, step=0.01, visible=False)
         self.ref_value = gui.add_number("Value [rps]", 1.0, step=0.1, visible=False)
@@ -270,10 +270,10 @@ class Panel:
         )
         gui.add_markdown("**Identification** (constant-velocity sweeps)")
         self.ident_bar = gui.add_progress_bar(0.0)
-        self.ident_text = gui.add_html("<div data-display='ident'>not run</div>")
+        self.ident_text = Html(gui, "<div data-display='ident'>not run</div>")
         gui.add_markdown("**Training** (Levenberg-Marquardt)")
         self.train_bar = gui.add_progress_bar(0.0)
-        self.train_text = gui.add_html("<div data-display='training'>not trained</div>")
+        self.train_text = Html(gui, "<div data-display='training'>not trained</div>")
         apply_trained = gui.add_button("Apply trained weights")
         apply_trained.on_click(lambda e: self._send(e.client, cm.ApplyTrainingOp(op="apply_training")))
         self.trip_text = gui.add_markdown("")
@@ -411,7 +411,7 @@ class Panel:
                     submit=lambda client, v, i=i: self._weight_error(client, "W2", (i,), v),
                 )
                 self.w2.append(val)
-        self.weights_html = gui.add_html("")
+        self.weights_html = Html(gui, "")
         self.curve = gui.add_uplot(
             (np.zeros(0), np.zeros(0), np.zeros(0)),
             (
@@ -432,23 +432,19 @@ class Panel:
         net = self._current("network")
         if net is None or bool(net["mask"][i][j]) == handle.value:
             return
-        mask = [list(r) for r in net["mask"]]
-        mask[i][j] = int(handle.value)
-        self._patch(e.client, network={"mask": mask})
+        self._patch(e.client, network={"items": [{"which": "mask", "row": i, "col": j, "value": int(handle.value)}]})
 
     def _weight_error(self, client, which: str, idx: tuple, v: float) -> str | None:
-        net = self._current("network")
-        if net is None:
-            return "the server has not published its state yet"
-        arr = np.array(net[which], dtype=float)
-        arr[idx] = v
-        return self._patch_error(client, network={which: arr.tolist()})
+        """One element, merged on the loop thread (never a whole matrix from a snapshot: two
+        quick edits would lose one)."""
+        item = {"which": which, "row": idx[0], "col": idx[1] if len(idx) > 1 else None, "value": v}
+        return self._patch_error(client, network={"items": [item]})
 
     def _build_plots(self, gui) -> None:
         """The last WINDOW_S of the loop, on a time axis relative to the newest sample: the x
         range is fixed at [-WINDOW_S, 0], so nothing the browser keeps between updates (its
         zoom state, a tab hidden at zero width) can move the window off the data."""
-        self.plot_time = gui.add_html(self._plot_time_html(None))
+        self.plot_time = Html(gui, self._plot_time_html(None))
         self.plot_w = _live_plot(gui, "velocity", ["omega [rps]", "omega_ref [rps]"], ["#d62728", "#333"], 1.0)
         self.plot_e = _live_plot(gui, "error omega_ref - omega", ["error [rps]"], ["#9467bd"], 0.05)
         self.plot_u = _live_plot(gui, "current", ["u [A]", "F_hat [A]"], ["#1f77b4", "#ff7f0e"], 0.05)
@@ -482,9 +478,7 @@ class Panel:
         self.cap_sig = gui.add_dropdown("Level signal", tuple(SIGNALS), initial_value="omega", visible=False)
         self.cap_level = gui.add_number("Level", 0.0, step=0.01, visible=False)
         self.cap_edge = gui.add_dropdown("Edge", ("rising", "falling", "either"), initial_value="rising", visible=False)
-        self.cap_mode = gui.add_dropdown(
-            "Mode to", ("track", "identify", "train", "idle"), initial_value="track", visible=False
-        )
+        self.cap_mode = gui.add_dropdown("Mode to", MODES, initial_value="track", visible=False)
         self.cap_trig.on_update(lambda e: self._show_trigger_fields())
         self.cap_repeat = gui.add_number("Repeat", 1, min=1, max=1000, step=1)
         self.cap_label = gui.add_text("Label", "panel")
@@ -551,7 +545,7 @@ class Panel:
             visible=False,
             scales=LIN,
         )
-        self.viewer_rms = gui.add_html("")
+        self.viewer_rms = Html(gui, "")
 
     def _recording_names(self) -> list[str]:
         if not self.recordings.is_dir():
@@ -667,11 +661,11 @@ class Panel:
         run.on_click(self._on_diagnose)
         self.diag_bar = gui.add_progress_bar(0.0)
         self.diag_status = gui.add_markdown("diagnosis: not run")
-        self.diag_summary = gui.add_html("")
+        self.diag_summary = Html(gui, "")
         self.diag_apply = gui.add_button("Apply found effect to the simulated rig", disabled=True)
         self.diag_apply.on_click(self._on_apply_diagnosis)
-        self.diag_rank = gui.add_html("")
-        self.diag_where = gui.add_html("")
+        self.diag_rank = Html(gui, "")
+        self.diag_where = Html(gui, "")
         self.diag_missing = gui.add_markdown("")
         self.diag_residual = _plot(
             gui,
@@ -1180,6 +1174,19 @@ class Panel:
             for a, b, c, d in rows
         )
         return f"<table style='width:100%;font-size:12px;border-collapse:collapse'>{cells}</table>"
+
+
+def make_panel(lt: LoopThread, hub: Hub, cfg) -> Panel:
+    """The panel for a server of ``cfg`` (a ``server.app.ServeConfig``)."""
+    return Panel(
+        lt,
+        hub,
+        host=cfg.host,
+        port=cfg.panel_port,
+        token=cfg.token,
+        recordings=cfg.recordings,
+        paramsets=cfg.paramsets,
+    )
 
 
 def _duration(s: float) -> str:

@@ -22,10 +22,10 @@ import math
 
 from numba import njit
 
-from core.loop import controller_step, registers
 from core.network.model import f_hat
 from core.reference import SINE_RESYNC_STEPS, reference_step
 from core.rig import _gauss, friction_A, rig_step
+from core.step import controller_step, registers
 
 # flags
 F_LUGRE, F_POSITION, F_COGGING, F_TWO_MASS, F_BACKLASH, F_LAG, F_SENSING, F_DELAY, F_DRIFT = (1 << i for i in range(9))
