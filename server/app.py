@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import hmac
-import io
 import json
 import logging
 import math
@@ -29,11 +28,11 @@ from pydantic import ValidationError
 from starlette.websockets import WebSocketDisconnect
 
 from core.errors import DataError, StribeckError
-from core.recording.csv_io import write_csv
-from core.recording.mcap_io import csv_meta, read_recording
 from core.recording.mcap_io import info as recording_info
+from core.recording.store import DIAGNOSABLE_NAME, NotFoundError, Store
 from server import commands as cm
-from server.capture import RECORDING_NAME, recover_partials
+from server.capture import recover_partials
+from server.diagnoses import Diagnoses, QueueFullError
 from server.frames import FRAME_SIGNALS, EnvelopeCache, frame_signals
 from server.hub import Hub
 from server.live import LiveSettings
@@ -115,13 +114,15 @@ def create_app(cfg: ServeConfig) -> FastAPI:
             await asyncio.sleep(0.01)
         app.state.hub, app.state.loop, app.state.clients = hub, lt, {}
         app.state.panel = None
+        app.state.diagnoses = Diagnoses()
         if cfg.panel_port is not None and cfg.panel is not None:
-            app.state.panel = cfg.panel(lt, hub, cfg)
+            app.state.panel = cfg.panel(lt, hub, cfg, app.state.diagnoses)
         try:
             yield
         finally:
             if app.state.panel is not None:
                 app.state.panel.stop()
+            app.state.diagnoses.shutdown()
             lt.shutdown()
 
     # the docs' scripts and styles come from the fastapi-offline package, not a CDN: lab PCs are often offline
@@ -238,22 +239,21 @@ def create_app(cfg: ServeConfig) -> FastAPI:
     async def cancel_capture(request: Request, cid: int) -> dict:
         return await run(request, cm.CancelCaptureOp(op="cancel_capture", id=cid))
 
+    store = Store(cfg.recordings)
+
     def recording_path(name: str) -> Path:
         """The file ``name`` inside the recordings folder, or 404/400: no way out of it."""
-        if not RECORDING_NAME.match(name) or ".." in name:
-            raise HTTPException(400, "a recording name is letters, digits, '.', '_' or '-' and ends in .mcap")
-        folder = cfg.recordings.resolve()
-        path = folder / name
-        if path.is_symlink() or not path.is_file() or path.resolve().parent != folder:
-            raise HTTPException(404, f"no recording {name!r}")
-        return path
+        try:
+            return store.path(name)
+        except NotFoundError as exc:  # (a ValueError too: first)
+            raise HTTPException(404, str(exc)) from None
+        except ValueError as exc:
+            raise HTTPException(400, str(exc)) from None
 
     @app.get("/api/recordings", summary="Name, size, duration, samples, created, label, topics of each recording")
     async def list_recordings() -> list[dict]:
         out = []
-        for p in sorted(cfg.recordings.glob("*.mcap")):
-            if p.is_symlink() or not RECORDING_NAME.match(p.name):
-                continue
+        for p in (cfg.recordings / n for n in store.names()):
             try:
                 i = recording_info(p)
             except DataError as exc:
@@ -273,21 +273,66 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         if format == "mcap":
             return FileResponse(path, media_type="application/octet-stream", filename=name)
         try:
-            rec = await asyncio.to_thread(read_recording, path)
+            data = await asyncio.to_thread(store.csv, name)
         except DataError as exc:
             raise HTTPException(422, str(exc)) from None
-        buf = io.StringIO()
-        write_csv(rec.trace, buf, csv_meta(rec))
         return PlainTextResponse(
-            buf.getvalue(),
+            data,
             media_type="text/csv",
             headers={"Content-Disposition": f'attachment; filename="{name[:-5]}.csv"'},
         )
 
     @app.delete("/api/recordings/{name}", dependencies=auth)
     async def delete_recording(name: str) -> dict:
-        recording_path(name).unlink()
+        recording_path(name)
+        store.delete(name)
         return {"deleted": name}
+
+    # --- diagnosis jobs ---------------------------------------------------------------------
+    def _job(request: Request, job_id: int) -> dict:
+        job = request.app.state.diagnoses.get(job_id)
+        if job is None:
+            raise HTTPException(404, f"no diagnosis {job_id}")
+        return job
+
+    @app.post(
+        "/api/diagnoses",
+        dependencies=auth,
+        status_code=202,
+        summary="Diagnose a recording of the recordings folder: {'recording': NAME}; returns the job (429 if 4 wait)",
+    )
+    async def post_diagnosis(request: Request, req: cm.DiagnosisRequest) -> dict:
+        try:
+            path = store.path(req.recording, DIAGNOSABLE_NAME)
+        except NotFoundError as exc:  # (a ValueError too: first)
+            raise HTTPException(404, str(exc)) from None
+        except ValueError as exc:
+            raise HTTPException(400, str(exc)) from None
+        try:
+            return request.app.state.diagnoses.submit(path)
+        except QueueFullError as exc:
+            raise HTTPException(429, str(exc)) from None
+
+    @app.get("/api/diagnoses/{job_id}", summary="A diagnosis job: state, progress, step and, when done, the result")
+    async def get_diagnosis(request: Request, job_id: int) -> dict:
+        return _job(request, job_id)
+
+    @app.get("/api/diagnoses/{job_id}/report/{file}", summary="A file of a finished diagnosis's report (its figures)")
+    async def get_diagnosis_report(request: Request, job_id: int, file: str):
+        _job(request, job_id)
+        path = request.app.state.diagnoses.report_file(job_id, file)
+        if path is None:
+            raise HTTPException(404, f"no report file {file!r} for diagnosis {job_id}")
+        return FileResponse(path)
+
+    @app.delete(
+        "/api/diagnoses/{job_id}", dependencies=auth, summary="Cancel a queued or running job; remove a finished one"
+    )
+    async def delete_diagnosis(request: Request, job_id: int) -> dict:
+        job = request.app.state.diagnoses.cancel(job_id)
+        if job is None:
+            raise HTTPException(404, f"no diagnosis {job_id}")
+        return job
 
     # --- parameter sets -------------------------------------------------------------------
     def _get_set(name: str) -> dict:

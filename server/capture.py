@@ -14,7 +14,6 @@ import logging
 import multiprocessing as mp
 import os
 import queue
-import re
 import signal
 import time
 from collections import deque
@@ -35,7 +34,6 @@ QUEUE_ITEMS = 4000
 """bounded hand-off: at 5 ms blocks, 20 s of samples may wait for the disk"""
 HISTORY_S = 10.5
 """pre-trigger history kept by the engine [s] (pretrigger_s <= 10)"""
-RECORDING_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,150}\.mcap$")
 
 
 @dataclass

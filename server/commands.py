@@ -260,6 +260,10 @@ Command = Annotated[
 ]
 
 
+class DiagnosisRequest(Strict):
+    recording: str = Field(max_length=160, description="a .mcap or .csv file of the recordings folder")
+
+
 class WsMessage(Strict):
     """A client's websocket message: {"type": "command", "id": ..., "body": {"op": ...}}."""
 

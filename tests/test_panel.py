@@ -169,7 +169,7 @@ def test_rig_is_switched_from_the_page(browser, served):
 
 
 def test_diagnose_upload_names_are_made_safe():
-    from web.panel import safe_upload_name
+    from core.recording.store import safe_upload_name
 
     assert safe_upload_name("gap probe (1).csv") == "gapprobe1.csv"
     assert safe_upload_name("Run_2.CSV") == "Run_2.csv"
@@ -199,7 +199,7 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     until(lambda: chosen.input_value() == "cogging.csv", what="the recording in the dropdown")
     upload = page.locator("input[type=file]")
     upload.set_input_files(files=[{"name": "notes.txt", "mimeType": "text/plain", "buffer": b"t,u\n"}])
-    page.get_by_text("only .csv files can be uploaded").first.wait_for(timeout=T)
+    page.get_by_text("only .csv and .mcap files can be uploaded").first.wait_for(timeout=T)
     upload.set_input_files(files=[{"name": "gap probe.csv", "mimeType": "text/csv", "buffer": data}])
     until(lambda: chosen.input_value() == "gapprobe.csv", what="the upload to be saved and selected")
     assert (tmp / "recordings" / "gapprobe.csv").read_bytes() == data

@@ -1,13 +1,67 @@
-"""Plot data for uPlot: a rolling min/max envelope drawn as one line through both extremes
-of each bucket (so no peak between two pixels is lost), and the friction curve of Fig. 5."""
+"""Plots for uPlot in viser: a rolling min/max envelope drawn as one line through both
+extremes of each bucket (so no peak between two pixels is lost), the friction curve of
+Fig. 5, and the plot widgets with readable axes."""
 
 from __future__ import annotations
 
 import itertools
 
 import numpy as np
+import viser.uplot as up
 
 from core.network.model import forward
+
+LIN = {"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)}
+"""uPlot treats x as a date unless told"""
+AXES = (up.Axis(space=60, size=36), up.Axis(space=22, size=64))
+"""x, y: more ticks than uPlot's default and a y gutter wide enough for '-12.5'"""
+
+
+def soft_range(half: float) -> dict:
+    """uPlot's range config: pad the data by 10 %, and span at least [-half, half] (a flat
+    signal gets a readable axis, not uPlot's 0-100)."""
+    return {"min": {"pad": 0.1, "soft": -half, "mode": 2}, "max": {"pad": 0.1, "soft": half, "mode": 2}}
+
+
+def live_plot(gui, title: str, labels: list[str], colors: list[str], half: float, window_s: float):
+    """A live plot: t - t_newest [s] in the fixed range [-window_s, 0] against one line per
+    label; ``half`` the least half-span of its y axis [the signal's unit]."""
+    z = np.array([-window_s, 0.0])
+    series = (
+        up.Series(label="t - now [s]"),
+        *(up.Series(label=lb, stroke=c, width=1.5) for lb, c in zip(labels, colors, strict=True)),
+    )
+    scales = {
+        "x": up.Scale(time=False, auto=False, range=(-window_s, 0.0)),
+        "y": up.Scale(auto=True, range=soft_range(half)),
+    }
+    return gui.add_uplot((z, *[np.zeros(2) for _ in labels]), series, title=title, aspect=2.4, scales=scales, axes=AXES)
+
+
+def time_plot(
+    gui, title: str, labels: list[str], colors: list[str], aspect: float, width: float = 1.5, visible: bool = True
+):
+    """A time plot: t [s] against one line per label."""
+    z = np.zeros(2)
+    series = (
+        up.Series(label="t [s]"),
+        *(up.Series(label=lb, stroke=c, width=width) for lb, c in zip(labels, colors, strict=True)),
+    )
+    return gui.add_uplot(
+        (z, *[z for _ in labels]), series, title=title, aspect=aspect, scales=LIN, axes=AXES, visible=visible
+    )
+
+
+def set_data(plot, data: tuple[np.ndarray, ...]) -> None:
+    """Data with gaps (NaN) and a y axis fitted to its finite values. uPlot takes NaN for a
+    number: its own auto range over a series with a gap comes out NaN and nothing is drawn;
+    the canvas skips the NaN points of a fixed range."""
+    ys = np.concatenate([np.asarray(a, float).ravel() for a in data[1:]]) if len(data) > 1 else np.zeros(0)
+    ys = ys[np.isfinite(ys)]
+    lo, hi = (float(ys.min()), float(ys.max())) if ys.size else (-1.0, 1.0)
+    pad = 0.08 * (hi - lo) if hi > lo else max(abs(hi), 1e-3) * 0.5
+    plot.scales = {"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=False, range=(lo - pad, hi + pad))}
+    plot.data = data
 
 
 class RollingEnvelope:

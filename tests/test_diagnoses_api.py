@@ -1,0 +1,93 @@
+"""Diagnosis jobs over the API, on a real server: the same result as the command line, its
+progress, its report, cancelling, the queue's bound, unknown ids."""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from serverutil import running_server
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def cogging_csv(tmp_path_factory) -> Path:
+    from core.recording.csv_io import write_csv
+    from core.recording.record import record
+    from core.standin import Standin, make_effect
+
+    tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
+    path = tmp_path_factory.mktemp("rec") / "cogging.csv"
+    write_csv(tr, path, tr.meta)
+    return path
+
+
+@pytest.fixture
+def srv(tmp_path, cogging_csv):
+    (tmp_path / "recordings").mkdir()
+    (tmp_path / "recordings" / "cogging.csv").write_bytes(cogging_csv.read_bytes())
+    with running_server(tmp_path) as (base, _):
+        yield base
+
+
+def _strip(doc: dict) -> dict:
+    return {k: v for k, v in doc.items() if k not in ("elapsed_s", "report")}
+
+
+def test_a_job_runs_reports_progress_and_matches_the_command_line(srv, cogging_csv):
+    base = srv
+    r = httpx.post(f"{base}/api/diagnoses", json={"recording": "cogging.csv"})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["state"] in ("queued", "running") and job["recording"] == "cogging.csv"
+    seen = []
+    deadline = time.monotonic() + 240
+    while (j := httpx.get(f"{base}/api/diagnoses/{job['id']}").json())["state"] in ("queued", "running"):
+        seen.append(j["progress"])
+        assert time.monotonic() < deadline, "the job did not finish"
+        time.sleep(0.3)
+    assert j["state"] == "done", j
+    assert seen == sorted(seen) and any(0 < p < 1 for p in seen), "progress rises"
+    assert j["result"]["top_effect"] == "cogging"
+    cli = subprocess.run(
+        [sys.executable, "-m", "core.cli", "diagnose", str(cogging_csv), "--json"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=True,
+    )
+    assert _strip(j["result"]) == _strip(json.loads(cli.stdout))
+    pngs = [n for n in j["report"] if n.endswith(".png")]
+    assert pngs, j["report"]
+    fig = httpx.get(f"{base}/api/diagnoses/{job['id']}/report/{pngs[0]}")
+    assert fig.status_code == 200 and fig.content[:8] == b"\x89PNG\r\n\x1a\n"
+    assert httpx.get(f"{base}/api/diagnoses/{job['id']}/report/..%2Fetc").status_code == 404
+    # a finished job is removed by DELETE
+    assert httpx.delete(f"{base}/api/diagnoses/{job['id']}").status_code == 200
+    assert httpx.get(f"{base}/api/diagnoses/{job['id']}").status_code == 404
+
+
+def test_the_queue_is_bounded_and_jobs_cancel(srv):
+    base = srv
+    ids = []
+    for _ in range(5):  # one runs, four wait
+        r = httpx.post(f"{base}/api/diagnoses", json={"recording": "cogging.csv"})
+        assert r.status_code == 202, r.text
+        ids.append(r.json()["id"])
+    r = httpx.post(f"{base}/api/diagnoses", json={"recording": "cogging.csv"})
+    assert r.status_code == 429 and "waiting" in r.json()["detail"]
+    for i in reversed(ids):
+        assert httpx.delete(f"{base}/api/diagnoses/{i}").status_code == 200
+    deadline = time.monotonic() + 60
+    while any(httpx.get(f"{base}/api/diagnoses/{i}").json()["state"] != "cancelled" for i in ids):
+        assert time.monotonic() < deadline, "the jobs were not cancelled"
+        time.sleep(0.3)
+    assert httpx.get(f"{base}/api/diagnoses/999").status_code == 404
+    assert httpx.delete(f"{base}/api/diagnoses/999").status_code == 404
+    assert httpx.post(f"{base}/api/diagnoses", json={"recording": "../etc/passwd"}).status_code == 400
+    assert httpx.post(f"{base}/api/diagnoses", json={"recording": "nothing.csv"}).status_code == 404
+    assert httpx.post(f"{base}/api/diagnoses", json={"recording": 3}).status_code == 422

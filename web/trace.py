@@ -1,0 +1,189 @@
+"""The Trace tab: arm a TRACE capture and see its state; the recordings folder: download as
+MCAP or CSV, delete, and the viewer (one recording, or two overlaid, with the RMS of each
+full tracking cycle). Reading and converting recordings runs in the panel's worker process."""
+
+from __future__ import annotations
+
+import numpy as np
+import viser.uplot as up
+from pydantic import ValidationError
+
+from core.errors import DataError
+from core.names import CAPTURE_SIGNALS, MODES
+from core.recording.store import Store
+from core.recording.view import csv_bytes
+from core.recording.view import view as view_recordings
+from server import commands as cm
+from web.context import Ctx
+from web.inputs import Html
+from web.plots import LIN, set_data
+from web.text import table_html
+
+NONE = "(none)"
+
+
+class TraceTab:
+    def __init__(self, ctx: Ctx, gui) -> None:
+        self.ctx, self.store = ctx, Store(ctx.recordings)
+        with gui.add_folder("Capture"):
+            self._build_capture(gui)
+        with gui.add_folder("Recordings"):
+            self._build_recordings(gui)
+        ctx.on_recordings_changed(lambda select: self.refresh())
+        self._known: set[str] = set()
+
+    def _build_capture(self, gui) -> None:
+        self.cap_signals = {s: gui.add_checkbox(s, s in ("u", "omega", "omega_ref", "x")) for s in CAPTURE_SIGNALS}
+        self.cap_decim = gui.add_number("Decimation", 1, min=1, max=10000, step=1)
+        self.cap_len = gui.add_number("Length [s]", 2.0, min=0.001, max=3600.0, step=0.1)
+        self.cap_pre = gui.add_number("Pre-trigger [s]", 0.0, min=0.0, max=10.0, step=0.1)
+        self.cap_trig = gui.add_dropdown("Trigger", ("immediate", "level", "mode", "cycle"), initial_value="immediate")
+        self.cap_sig = gui.add_dropdown("Level signal", CAPTURE_SIGNALS, initial_value="omega", visible=False)
+        self.cap_level = gui.add_number("Level", 0.0, step=0.01, visible=False)
+        self.cap_edge = gui.add_dropdown("Edge", ("rising", "falling", "either"), initial_value="rising", visible=False)
+        self.cap_mode = gui.add_dropdown("Mode to", MODES, initial_value="track", visible=False)
+        self.cap_trig.on_update(lambda e: self._show_trigger_fields())
+        self.cap_repeat = gui.add_number("Repeat", 1, min=1, max=1000, step=1)
+        self.cap_label = gui.add_text("Label", "panel")
+        gui.add_button("Arm capture").on_click(self._on_arm)
+        self.cap_status = gui.add_markdown("no capture")
+
+    def _show_trigger_fields(self) -> None:
+        kind = self.cap_trig.value
+        self.cap_sig.visible = self.cap_level.visible = self.cap_edge.visible = kind == "level"
+        self.cap_mode.visible = kind == "mode"
+
+    def _on_arm(self, e) -> None:
+        kind = self.cap_trig.value
+        trig = {"kind": kind}
+        if kind == "level":
+            trig |= {"signal": self.cap_sig.value, "level": float(self.cap_level.value), "edge": self.cap_edge.value}
+        elif kind == "mode":
+            trig |= {"to": self.cap_mode.value}
+        try:
+            req = cm.CaptureRequest.model_validate(
+                {
+                    "signals": [s for s, h in self.cap_signals.items() if h.value],
+                    "decimation": int(self.cap_decim.value),
+                    "length_s": float(self.cap_len.value),
+                    "pretrigger_s": float(self.cap_pre.value),
+                    "trigger": trig,
+                    "repeat": int(self.cap_repeat.value),
+                    "label": self.cap_label.value,
+                }
+            )
+        except ValidationError as exc:
+            self.ctx.notify(e.client, "Refused", str(exc.errors()[0]["msg"]))
+            return
+        r = self.ctx.send(e.client, req)
+        if r:
+            self.ctx.notify(e.client, "Capture", f"capture {r['id']} armed", error=False)
+
+    def _build_recordings(self, gui) -> None:
+        self.rec_list = gui.add_dropdown("Recording", (NONE,), initial_value=NONE)
+        self.rec_other = gui.add_dropdown("Overlay with", (NONE,), initial_value=NONE)
+        gui.add_button("Refresh list").on_click(lambda e: self.ctx.recordings_changed())
+        gui.add_button("Download MCAP").on_click(lambda e: self._download(e.client, csv=False))
+        gui.add_button("Download CSV").on_click(lambda e: self._download(e.client, csv=True))
+        gui.add_button("Open in viewer").on_click(self._on_view)
+        gui.add_button("Delete", color="red").on_click(self._on_delete)
+        z = np.zeros(2)
+        self.viewer = gui.add_uplot(
+            (z, z, z),
+            (
+                up.Series(label="t - alignment [s]"),
+                up.Series(label="omega A [rps]", stroke="#d62728"),
+                up.Series(label="omega B [rps]", stroke="#1f77b4"),
+            ),
+            title="recording viewer",
+            aspect=1.8,
+            visible=False,
+            scales=LIN,
+        )
+        self.viewer_rms = Html(gui, "")
+
+    def refresh(self) -> None:
+        names = self.store.names(newest_first=True) or [NONE]
+        self.rec_list.options = tuple(names)
+        self.rec_list.value = self.rec_list.value if self.rec_list.value in names else names[0]
+        # the overlay stays "(none)" until the user picks a second recording
+        self.rec_other.options = (NONE, *[n for n in names if n != NONE])
+        if self.rec_other.value not in self.rec_other.options:
+            self.rec_other.value = NONE
+
+    def _selected(self, client, name: str):
+        try:
+            return self.store.path(name)
+        except (ValueError, DataError):
+            self.ctx.notify(client, "Recordings", "choose a recording first", error=False)
+            return None
+
+    def _download(self, client, csv: bool) -> None:
+        path = self._selected(client, self.rec_list.value)
+        if path is None or client is None:
+            return
+        if not csv:
+            client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
+            return
+        try:
+            data = self.ctx.offload(csv_bytes, path)
+        except DataError as exc:
+            self.ctx.notify(client, "Recordings", str(exc))
+            return
+        client.send_file_download(path.name[:-5] + ".csv", data, save_immediately=True)
+
+    def _on_delete(self, e) -> None:
+        path = self._selected(e.client, self.rec_list.value)
+        if path is not None and self.ctx.allowed(e.client):
+            self.store.delete(path.name)
+            self.ctx.recordings_changed()
+
+    def _on_view(self, e) -> None:
+        paths = []
+        for n in dict.fromkeys([self.rec_list.value, self.rec_other.value]):  # the same one once
+            if n == NONE:
+                continue
+            path = self._selected(e.client, n)
+            if path is None:
+                return
+            paths.append(path)
+        if not paths:
+            return
+        try:
+            v = self.ctx.offload(view_recordings, paths)
+        except DataError as exc:
+            self.ctx.notify(e.client, "Viewer", str(exc))
+            return
+        series = list(v["series"])
+        while len(series) < 2:
+            series.append(np.full(v["t"].size, np.nan))
+        set_data(self.viewer, (v["t"], *series[:2]))
+        self.viewer.visible = True
+        rows = [
+            (
+                r["name"],
+                r["label"],
+                r["aligned"],
+                str(len(r["rms"])) if r["rms"] else "-",
+                ", ".join(f"{c:.3f}" for c in r["rms"][:20]) if r["rms"] else r["why"],
+            )
+            for r in v["rows"]
+        ]
+        self.viewer_rms.content = table_html(
+            ("recording", "signal", "aligned", "cycles", "RMS per cycle [rps]"), rows, numeric=(3,)
+        )
+
+    def sync(self, st: dict) -> None:
+        caps = st.get("captures") or []
+        if not caps:
+            return
+        self.cap_status.content = "\n".join(
+            f"- #{c['id']} {c['label'] or ''}: **{c['state']}**"
+            + (f" - {c['reason']}" if c["reason"] else "")
+            + (f" - {c['recording']}" if c["recording"] else "")
+            for c in caps[-5:]
+        )
+        done = {n for c in caps for n in c["recordings"]}
+        if done - self._known:
+            self._known |= done
+            self.ctx.recordings_changed()
