@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-from fastapi import Depends, FastAPI, HTTPException, Query, Request, WebSocket
+from fastapi import Depends, FastAPI, HTTPException, Query, Request, UploadFile, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 from fastapi_offline import FastAPIOffline
@@ -29,7 +29,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from core.errors import DataError, StribeckError
 from core.recording.mcap_io import info as recording_info
-from core.recording.store import DIAGNOSABLE_NAME, NotFoundError, Store
+from core.recording.store import DIAGNOSABLE_NAME, UPLOAD_MAX_BYTES, NotFoundError, Store
 from server import commands as cm
 from server.capture import recover_partials
 from server.diagnoses import Diagnoses, QueueFullError
@@ -76,26 +76,34 @@ class ClientStats:
     extra: dict = field(default_factory=dict)
 
 
+UPLOAD_BODY_BYTES = UPLOAD_MAX_BYTES + 64 * 1024
+"""an upload's body: the file and its multipart framing"""
+BODY_LIMITS = {("POST", "/api/recordings"): UPLOAD_BODY_BYTES}
+"""request bodies allowed beyond MAX_BODY_BYTES, by (method, path)"""
+
+
 class BodyLimit:
-    """ASGI middleware: refuse request bodies over ``limit`` bytes with 413, declared or streamed."""
+    """ASGI middleware: refuse request bodies over their limit (``limit``, or BODY_LIMITS for
+    an upload) with 413, as soon as it is declared or streamed past it."""
 
     def __init__(self, app, limit: int = MAX_BODY_BYTES) -> None:
-        self.app, self.limit = app, limit
+        self.app, self.default = app, limit
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        limit = BODY_LIMITS.get((scope.get("method"), scope.get("path")), self.default)
         declared = dict(scope.get("headers") or []).get(b"content-length")
-        if declared is not None and (not declared.isdigit() or int(declared) > self.limit):
-            return await JSONResponse({"detail": f"request body over {self.limit} bytes"}, 413)(scope, receive, send)
+        if declared is not None and (not declared.isdigit() or int(declared) > limit):
+            return await JSONResponse({"detail": f"request body over {limit} bytes"}, 413)(scope, receive, send)
         seen = 0
 
         async def limited():
             nonlocal seen
             msg = await receive()
             seen += len(msg.get("body", b""))
-            if seen > self.limit:
-                raise HTTPException(413, f"request body over {self.limit} bytes")
+            if seen > limit:
+                raise HTTPException(413, f"request body over {limit} bytes")
             return msg
 
         return await self.app(scope, limited, send)
@@ -281,6 +289,20 @@ def create_app(cfg: ServeConfig) -> FastAPI:
             media_type="text/csv",
             headers={"Content-Disposition": f'attachment; filename="{name[:-5]}.csv"'},
         )
+
+    @app.post(
+        "/api/recordings",
+        dependencies=auth,
+        status_code=201,
+        summary="Upload a recording: multipart field 'file', an interchange CSV or an MCAP, at most 50 MiB",
+    )
+    async def upload_recording(file: UploadFile) -> dict:
+        data = await file.read()
+        try:
+            name = await asyncio.to_thread(store.save_upload, file.filename or "", data)
+        except (ValueError, DataError) as exc:  # foreign, truncated, empty, a bad name: nothing is kept
+            raise HTTPException(422, str(exc)) from None
+        return {"name": name, "size_bytes": len(data)}
 
     @app.delete("/api/recordings/{name}", dependencies=auth)
     async def delete_recording(name: str) -> dict:

@@ -91,3 +91,59 @@ def test_the_queue_is_bounded_and_jobs_cancel(srv):
     assert httpx.post(f"{base}/api/diagnoses", json={"recording": "../etc/passwd"}).status_code == 400
     assert httpx.post(f"{base}/api/diagnoses", json={"recording": "nothing.csv"}).status_code == 404
     assert httpx.post(f"{base}/api/diagnoses", json={"recording": 3}).status_code == 422
+
+
+def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
+    import socket
+    from urllib.parse import urlsplit
+
+    from server.app import UPLOAD_BODY_BYTES
+
+    base = srv
+    data = cogging_csv.read_bytes()
+    r = httpx.post(f"{base}/api/recordings", files={"file": ("run 1.csv", data, "text/csv")})
+    assert r.status_code == 201, r.text
+    assert r.json()["name"] == "run1.csv"
+    assert httpx.post(f"{base}/api/diagnoses", json={"recording": "run1.csv"}).status_code == 202
+    folder = tmp_path / "recordings"
+    before = sorted(p.name for p in folder.iterdir())
+    for name, body in (
+        ("foreign.mcap", b"\x89PNG\r\n\x1a\n not a recording"),
+        ("cut.csv", data[: len(data) // 3].rsplit(b",", 1)[0]),
+        ("notes.txt", b"t,u\n"),
+        ("empty.csv", b""),
+    ):
+        r = httpx.post(f"{base}/api/recordings", files={"file": (name, body, "application/octet-stream")})
+        assert r.status_code == 422 and r.json()["detail"], (name, r.text)
+    assert sorted(p.name for p in folder.iterdir()) == before, "a refused upload left something behind"
+
+    # over the limit: 413 before the body has all arrived, announced or streamed
+    host, port = urlsplit(base).hostname, urlsplit(base).port
+    for header in (f"Content-Length: {UPLOAD_BODY_BYTES + 1}", "Transfer-Encoding: chunked"):
+        with socket.create_connection((host, port), timeout=30) as s:
+            s.sendall(
+                f"POST /api/recordings HTTP/1.1\r\nHost: {host}\r\n{header}\r\n"
+                "Content-Type: multipart/form-data; boundary=x\r\n\r\n".encode()
+            )
+            part = b'--x\r\nContent-Disposition: form-data; name="file"; filename="big.csv"\r\n\r\n'
+            s.sendall(f"{len(part):x}\r\n".encode() + part + b"\r\n" if "chunked" in header else part)
+            chunk = b"a" * (1 << 20)
+            answer = b""
+            s.settimeout(0.05)
+            for _ in range(UPLOAD_BODY_BYTES // len(chunk) + 2):  # a little more than the limit
+                try:
+                    s.sendall(b"100000\r\n" + chunk + b"\r\n" if "chunked" in header else chunk)
+                    answer += s.recv(65536)
+                except (TimeoutError, BlockingIOError):
+                    continue
+                except (BrokenPipeError, ConnectionResetError):
+                    break
+                if answer:
+                    break
+            s.settimeout(10)
+            try:
+                answer += s.recv(65536)
+            except (TimeoutError, ConnectionResetError):
+                pass
+        assert answer.startswith(b"HTTP/1.1 413"), (header, answer[:200])
+    assert sorted(p.name for p in folder.iterdir()) == before
