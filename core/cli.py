@@ -327,10 +327,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="FILE", help="write the trained weights as JSON (W1, W2, mask)")
     s.add_argument("--no-baselines", action="store_true", help="skip the LBFGS and Adam comparison")
     s = add("track", cmd_track, "track 12 sin(2.5 t) rps and report the RMS error per cycle")
-    s.add_argument("--controller", choices=("pid", "nfl"), required=True)
+    s.add_argument("--controller", choices=("pid", "nfl"), required=True, help="the controller that tracks")
     s.add_argument("--gains", choices=("sim", "exp"), default="sim", help="the paper's simulation or experiment gains")
     s.add_argument("--weights", default="paper", help="paper | trained | FILE (JSON with W1 and W2)")
-    s.add_argument("--cycles", type=int, default=20)
+    s.add_argument(
+        "--cycles", type=int, default=20, help="cycles of the reference (one is 2 pi / 2.5 s) to run and score"
+    )
     for g, unit in (
         ("kp", "pid: A/rps, nfl: 1/s^2"),
         ("ki", "A/rev"),
@@ -348,7 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     _rig_options(s)
     s = add("record", cmd_record, "run a protocol headless and write what the rig's logger records")
     _rig_options(s)
-    s.add_argument("--protocol", choices=("gap-probe", "tracking", "identify"), required=True)
+    s.add_argument(
+        "--protocol", choices=("gap-probe", "tracking", "identify"), required=True, help="what the recorded run does"
+    )
     s.add_argument("--rate", type=float, default=1000.0, help="sample rate [Hz], interval means, up to 10000")
     s.add_argument("--label", action="store_true", help="write the effects and their parameters into the metadata")
     s.add_argument("--out", metavar="FILE", help="FILE.csv (interchange CSV) or FILE.mcap")
@@ -375,7 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--paramsets", default="paramsets", help="folder for saved parameter sets")
     s.add_argument("--speed", choices=("1", "10", "max"), default="1", help="x1, x10 or as fast as possible")
     s = add("trace", cmd_trace, "what a recording holds (info) or convert it (export --csv)")
-    s.add_argument("action", choices=("info", "export"))
+    s.add_argument("action", choices=("info", "export"), help="info: what the recording holds; export: convert it")
     s.add_argument("file", help="an MCAP recording")
     s.add_argument("--csv", action="store_true", help="export as the interchange CSV")
     s.add_argument("--out", help="output file (default: FILE with .csv)")

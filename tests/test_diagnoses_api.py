@@ -1,6 +1,7 @@
 """Diagnosis jobs over the API, on a real server: the same result as the command line, its
 progress, its report, cancelling, the queue's bound, unknown ids."""
 
+import contextlib
 import json
 import subprocess
 import sys
@@ -141,9 +142,7 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
                 if answer:
                     break
             s.settimeout(10)
-            try:
+            with contextlib.suppress(TimeoutError, ConnectionResetError):
                 answer += s.recv(65536)
-            except (TimeoutError, ConnectionResetError):
-                pass
         assert answer.startswith(b"HTTP/1.1 413"), (header, answer[:200])
     assert sorted(p.name for p in folder.iterdir()) == before
