@@ -254,7 +254,15 @@ def cmd_diagnose(args) -> None:
             raise StribeckError("--validate goes with --adapter emps")
         fn = realdata.diagnose_hsm150 if args.adapter == "hsm150" else realdata.diagnose_rack_pinion
         doc = fn(args.file)
-        _emit(args, doc, json.dumps(doc, indent=1, default=str))
+        text = _flat_text(doc)
+        if args.report:  # no figures for these data sets yet: the result as JSON and as text
+            folder = Path(args.report)
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=str))
+            (folder / "diagnosis.txt").write_text(text + "\n")
+            doc["report"] = str(folder / "diagnosis.txt")
+            text += f"\nreport: {doc['report']}"
+        _emit(args, doc, text)
         return
     if args.validate:
         raise StribeckError("--validate needs --adapter emps")
@@ -268,6 +276,23 @@ def cmd_diagnose(args) -> None:
 
         doc["report"] = str(write_report(doc, series, args.report))
     _emit(args, doc, format_diagnosis(doc))
+
+
+def _flat_text(doc, prefix: str = "") -> str:
+    """A nested result as 'path: value' lines for reading (numbers to 4 significant digits)."""
+    lines = []
+    items = doc.items() if isinstance(doc, dict) else enumerate(doc)
+    for k, v in items:
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict) or (isinstance(v, list) and v and isinstance(v[0], dict)):
+            lines.append(_flat_text(v, key))
+        elif isinstance(v, float):
+            lines.append(f"{key}: {v:.4g}")
+        elif isinstance(v, list):
+            lines.append(f"{key}: " + ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in v))
+        else:
+            lines.append(f"{key}: {v}")
+    return "\n".join(lines)
 
 
 def _progress(show: bool):

@@ -1,1 +1,2 @@
-"""The real-time server (loop thread, REST and websocket API): filled by the server issue."""
+"""The real-time server: the loop thread, its command models and hub, TRACE captures,
+diagnosis jobs, the REST and websocket API."""

@@ -2,10 +2,11 @@
 
 :class:`CaptureEngine` runs on the loop thread: it watches each block for the triggers of
 the armed captures, keeps a short history for the pre-trigger, decimates (interval means)
-and hands samples to :class:`CaptureWriter` through a bounded queue, never waiting: if the
-queue is full the capture fails at once with the count of samples lost. The writer thread
-owns the files; a capture is written to ``NAME.mcap.part`` and renamed when complete, and a
-partial file left by a crash is recovered on the next start (:func:`recover_partials`).
+and hands samples to the :class:`WriterProcess` (:func:`writer_main`, a process of its own)
+through a bounded queue, never waiting: if the queue is full the capture fails at once with
+the count of samples lost. The writer owns the files; a capture is written to
+``NAME.mcap.part`` and renamed when complete, and a partial file left by a crash is recovered
+on the next start (:func:`recover_partials`).
 """
 
 from __future__ import annotations

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import logging
-import math
 import queue
 import threading
 import time
@@ -25,13 +24,14 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import StribeckError
+from core.experiments.cycles import CycleRms
 from core.experiments.home import home_procedure
 from core.experiments.identify import IdentificationResult, identify_procedure, planned_duration_s
 from core.experiments.train import Training, train
 from core.loop import ClosedLoop, LoopConfig
 from core.params import NOMINAL_FRICTION, NOMINAL_RIG
 from core.recording.names import LIBRARY
-from core.reference import Constant
+from core.reference import PAPER_REFERENCE, Constant
 from core.trace import Trace
 from server import commands as cm
 from server.capture import CaptureEngine
@@ -122,8 +122,7 @@ class LoopThread(threading.Thread):
         self._train_epochs: queue.SimpleQueue = queue.SimpleQueue()  # worker -> loop: (epoch, sse)
         self._train_cancel = threading.Event()
         self.training: Training | None = None
-        self._cycle: dict = {}
-        self.cycle_rms: list[float] = []
+        self._cycles: CycleRms | None = None
         self._runs = {"follow": 0, "sat": 0}
         self._lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)
         self._rate: deque[tuple[float, float]] = deque(maxlen=400)  # (wall [s], sim [s])
@@ -349,7 +348,7 @@ class LoopThread(threading.Thread):
             self.loop.configure(self._config(new.controller), reset_controller=new.controller != old.controller)
             if new.reference_doc != old.reference_doc:
                 self.loop.restart_reference()
-                self._cycle = {}
+                self._cycles = None
         changed = patch.model_dump(exclude_none=True, exclude={"op"})
         a, b = flatten(settings_doc(old)), flatten(settings_doc(new))
         changes = [{"name": k, "old": a.get(k), "new": v} for k, v in b.items() if a.get(k) != v]
@@ -373,8 +372,7 @@ class LoopThread(threading.Thread):
         elif req.mode == "track":
             self.loop.configure(self._config(self.s.controller), reset_controller=True)
             self.loop.restart_reference()
-            self._cycle = {}
-            self.cycle_rms = []
+            self._cycles = None
         self._mode_to = req.mode
         self._event("mode", mode=req.mode, controller=self.s.controller)
         return {"mode": req.mode}
@@ -518,24 +516,16 @@ class LoopThread(threading.Thread):
         """Accumulate the cycle RMS; returns the indices in ``tr`` where a cycle starts."""
         if self.mode != "track" or self.activity is not None:
             return []
-        ref = self.loop.config.reference
-        period = getattr(ref, "period_s", 2 * math.pi / 2.5)
-        t_ref = tr["t"] - self.loop.ref_k0 * self.rig.dt_s
-        idx = np.floor(t_ref / period + 1e-9).astype(np.int64)
-        e2 = tr["error"] ** 2
-        c = self._cycle
-        starts = [int(i) for i in np.flatnonzero(np.diff(np.concatenate([[c.get("index", -1)], idx])) != 0)]
-        for j in np.unique(idx):
-            sel = idx == j
-            if c and c["index"] != j:
-                self.cycle_rms.append(math.sqrt(c["sum"] / c["n"]))
-                c = {}
-            if not c:
-                c = {"index": int(j), "sum": 0.0, "n": 0}
-            c["sum"] += float(e2[sel].sum())
-            c["n"] += int(sel.sum())
-        self._cycle = c
-        return starts
+        if self._cycles is None:
+            ref = self.loop.config.reference
+            # a reference without a period (constant, step) is scored over the paper's cycle
+            self._cycles = CycleRms(getattr(ref, "period_s", PAPER_REFERENCE.period_s))
+        return self._cycles.add(tr["t"] - self.loop.ref_k0 * self.rig.dt_s, tr["error"])
+
+    @property
+    def cycle_rms(self) -> list[float]:
+        """RMS error of each closed tracking cycle [rps] since Track started"""
+        return self._cycles.values if self._cycles is not None else []
 
     # --- state -----------------------------------------------------------------------------
     def _lateness_stats(self) -> dict:

@@ -1,4 +1,4 @@
-"""``stribeck serve``: the loop, the API and (with the panel issue) the page, in one process.
+"""``stribeck serve``: the loop, the API and the page (handed in by the entry point), in one process.
 Ctrl-C or SIGTERM stops uvicorn, whose lifespan stops the loop thread; the ports are freed."""
 
 from __future__ import annotations

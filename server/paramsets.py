@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -65,9 +66,16 @@ class ParamSets:
         ParamsPatch.model_validate(doc)
         path = self._path(name)
         self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(doc, indent=1))
-        os.replace(tmp, path)  # atomic: a set is never half written
+        # a name of its own (two saves at once, from the panel and the API, must not share one),
+        # then replaced: atomic, a set is never half written
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".json.tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(json.dumps(doc, indent=1))
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
 
     def delete(self, name: str) -> None:
         if name in BUILTIN:

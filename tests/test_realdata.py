@@ -143,3 +143,23 @@ def test_rack_pinion_summary():
     assert all(math.isfinite(x) for x in _finite_numbers(d))
     assert 15 < d["mass_free"]["m_kg"] < 35 and d["mass_free"]["Fc_N"] > 0 and d["mass_free"]["Fv_Nspm"] > 0
     assert d["cannot_say"] and all(c["why"] for c in d["cannot_say"])
+
+
+@pytest.mark.skipif(not (REAL / "hsm150").is_dir(), reason="hsm150 data not found")
+def test_hsm150_on_the_command_line_reads_as_text_and_writes_its_report(tmp_path):
+    import subprocess
+    import sys
+
+    def run(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "core.cli", "diagnose", str(REAL / "hsm150"), "--adapter", "hsm150", *args],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+
+    text = run("--report", str(tmp_path / "rep"))
+    assert text.startswith("dataset: HSM150") and "inertia.J_kgm2_mean:" in text
+    assert (tmp_path / "rep" / "diagnosis.txt").read_text().startswith("dataset: HSM150")
+    doc = json.loads(run("--json"))
+    assert doc["dataset"].startswith("HSM150") and "report" not in doc

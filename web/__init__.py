@@ -1,1 +1,1 @@
-"""The viser COCKPIT panel: filled by the panel issue."""
+"""The viser COCKPIT panel: one module per part, composed by :mod:`web.panel`."""

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.experiments.cycles import EDGE, CycleRms
 from core.loop import ClosedLoop, LoopConfig
 from core.network.model import PAPER_WEIGHTS
 from core.params import GAIN_SETS, NOMINAL_FRICTION, NOMINAL_RIG, TRACK_CYCLES, NetworkWeights
@@ -28,32 +29,25 @@ class TrackResult:
 
 
 def cycle_rms(trace: Trace, period_s: float, cycles: int | None = None) -> np.ndarray:
-    """RMS velocity error [rps] of each cycle [k*T, (k+1)*T) in ``trace`` (``cycles`` of
-    them, or as many as it reaches)."""
-    idx = np.floor(trace["t"] / period_s).astype(np.int64)
-    n = int(idx.max()) + 1 if cycles is None else cycles
-    e2 = trace["error"] ** 2
-    sums = np.bincount(idx, weights=e2, minlength=n)[:n]
-    counts = np.bincount(idx, minlength=n)[:n]
-    return np.sqrt(sums / counts)
+    """RMS velocity error [rps] of each cycle [k*T, (k+1)*T) of a run that starts at t = 0
+    (``cycles`` of them, or every one it completes)."""
+    acc = CycleRms(period_s)
+    acc.add(trace["t"], trace["error"])
+    acc.close_if_complete(float(trace["t"][-1]), float(np.median(np.diff(trace["t"]))))
+    return np.asarray(acc.values[:cycles] if cycles is not None else acc.values)
 
 
 def cycle_rms_from(t_s: np.ndarray, error_rps: np.ndarray, period_s: float, t0_s: float) -> np.ndarray:
     """RMS of ``error_rps`` [rps] over each full cycle [t0 + k*T, t0 + (k+1)*T) that the
     samples at ``t_s`` [s] cover from start to end (a recording of part of a run)."""
-    dt = float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0
-    keep = t_s >= t0_s - 1e-9 * period_s
+    keep = t_s >= t0_s - EDGE * period_s
     t, e = t_s[keep] - t0_s, error_rps[keep]
-    if not t.size:
+    if t.size < 2:
         return np.zeros(0)
-    full = int(np.floor((t[-1] + dt) / period_s + 1e-9))  # the last sample closes a cycle one step later
-    if full < 1:
-        return np.zeros(0)
-    idx = np.floor(t / period_s + 1e-9).astype(np.int64)
-    sel = idx < full
-    sums = np.bincount(idx[sel], weights=e[sel] ** 2, minlength=full)
-    counts = np.bincount(idx[sel], minlength=full)
-    return np.sqrt(sums / np.maximum(counts, 1))
+    acc = CycleRms(period_s)
+    acc.add(t, e)
+    acc.close_if_complete(float(t[-1]), float(np.median(np.diff(t))))
+    return np.asarray(acc.values)
 
 
 def track(

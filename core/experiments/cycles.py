@@ -1,0 +1,67 @@
+"""The tracking criterion, one accumulator for every user: the RMS of the velocity error
+over each cycle of the reference, as samples arrive (the loop thread, block by block), over
+a whole run (:func:`core.experiments.track.track`) or over part of one (the viewer)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+EDGE = 1e-9
+"""[cycles]: a sample this close below a cycle boundary counts to the next cycle"""
+
+
+class CycleRms:
+    """RMS of ``omega_ref - omega`` [rps] per cycle [k T, (k+1) T) of the reference's own
+    time ``t_ref`` [s] (time since it started). A cycle is closed when a sample of a later
+    one arrives, or by :meth:`close_if_complete`."""
+
+    def __init__(self, period_s: float) -> None:
+        if not period_s > 0:
+            raise ValueError(f"a cycle needs a positive period, got {period_s!r} s")
+        self.period_s = float(period_s)
+        self.values: list[float] = []
+        """the RMS of each closed cycle [rps], in order"""
+        self.first_index: int | None = None
+        """the index of the first cycle seen (cycles before it have no samples here)"""
+        self._index: int | None = None
+        self._sum = 0.0
+        self._n = 0
+
+    def add(self, t_ref_s: np.ndarray, error_rps: np.ndarray) -> list[int]:
+        """Add samples; returns the positions in them where a new cycle starts."""
+        if not len(t_ref_s):
+            return []
+        idx = np.floor(np.asarray(t_ref_s) / self.period_s + EDGE).astype(np.int64)
+        e2 = np.asarray(error_rps, float) ** 2
+        prev = -1 if self._index is None else self._index
+        starts = [int(i) for i in np.flatnonzero(np.diff(np.concatenate([[prev], idx])) != 0)]
+        bounds = [*starts, len(idx)] if starts and starts[0] == 0 else [0, *starts, len(idx)]
+        for a, b in itertools.pairwise(bounds):
+            j = int(idx[a])
+            if self._index is not None and j != self._index:
+                self._close()
+            if self._index is None:
+                self._index, self._sum, self._n = j, 0.0, 0
+                if self.first_index is None:
+                    self.first_index = j
+            self._sum += float(e2[a:b].sum())
+            self._n += b - a
+        return starts
+
+    def _close(self) -> None:
+        if self._n:
+            self.values.append(math.sqrt(self._sum / self._n))
+        self._index, self._sum, self._n = None, 0.0, 0
+
+    def close_if_complete(self, t_last_s: float, dt_s: float) -> None:
+        """Close the current cycle if its last sample (at ``t_last_s`` [s], one every ``dt_s``)
+        is the last one it can hold."""
+        if self._index is not None and t_last_s + dt_s >= (self._index + 1) * self.period_s * (1 - EDGE):
+            self._close()
+
+    @property
+    def mean_rps(self) -> float | None:
+        return float(np.mean(self.values)) if self.values else None
