@@ -335,6 +335,13 @@ def _rig_options(s) -> None:
     s.add_argument("--no-spread", action="store_true", help="the datasheet's unit, no spread drawn from the seed")
 
 
+def _positive_int(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {n}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stribeck", description="Simulated robot drive with friction and neural friction compensation.")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -399,6 +406,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=int, default=8000, help="API port")
     s.add_argument("--panel-port", type=int, default=8080, help="panel port")
     s.add_argument("--no-panel", action="store_true", help="API only")
+    s.add_argument(
+        "--max-clients",
+        type=_positive_int,
+        default=64,
+        help="websocket clients at once (default 64); one more is closed with code 1013",
+    )
     s.add_argument("--token", help="commands need this token (or set STRIBECK_TOKEN)")
     s.add_argument("--recordings", default="recordings", help="folder for captures")
     s.add_argument("--paramsets", default="paramsets", help="folder for saved parameter sets")

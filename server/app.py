@@ -61,6 +61,8 @@ class ServeConfig:
     panel: Callable[..., Any] | None = None
     """builds the panel: ``panel(lt, hub, cfg)`` -> an object with ``stop()``; handed in by the
     entry point (``core.cli``), so the server never imports the page"""
+    max_clients: int = 64
+    """websocket clients at once; one more is closed with code 1013 (try again later)"""
     allowed_origins: tuple[str, ...] = ()
     """extra origins (scheme://host:port) allowed on the websocket, beyond loopback and host"""
 
@@ -416,6 +418,9 @@ def create_app(cfg: ServeConfig) -> FastAPI:
             return
         await websocket.accept()
         app_ = websocket.app
+        if len(app_.state.clients) >= cfg.max_clients:  # counted and refused before any work for it
+            await websocket.close(code=1013, reason=f"{cfg.max_clients} clients already watch; try again later")
+            return
         hub: Hub = app_.state.hub
         lt: LoopThread = app_.state.loop
         names = tuple(s for s in (signals.split(",") if signals else FRAME_SIGNALS) if s in FRAME_SIGNALS)

@@ -77,6 +77,7 @@ def serve(args, panel=None) -> int:
         paramsets=Path(args.paramsets),
         panel_port=None if args.no_panel else args.panel_port,
         panel=panel,
+        max_clients=args.max_clients,
     )
     server = make_server(cfg)
     server.announce = f"stribeck: API on http://{cfg.host}:{cfg.port}/api (docs: /docs, websocket: /ws)" + (

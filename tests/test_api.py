@@ -329,11 +329,19 @@ def test_slow_client_beside_ten_normal_ones(srv):
     counts = [0] * 10
     stop = threading.Event()
 
+    gaps = [0] * 10
+
     def normal(i):
         with connect(ws_url(base)) as ws:
+            last = None
             while not stop.is_set():
-                if json.loads(ws.recv(timeout=5))["type"] == "frame":
+                m = json.loads(ws.recv(timeout=5))
+                if m["type"] == "frame":
                     counts[i] += 1
+                    # each frame covers the blocks since the one before: no frame or block lost
+                    if m["dropped_frames"] or m["lost_blocks"] or (last is not None and m["seq"] <= last):
+                        gaps[i] += 1
+                    last = m["seq"]
 
     threads = [threading.Thread(target=normal, args=(i,), daemon=True) for i in range(10)]
     slow = RawSlowClient(base)
@@ -355,6 +363,28 @@ def test_slow_client_beside_ten_normal_ones(srv):
     assert told is not None and told > 10  # it lost frames and was told how many
     assert t1 - t0 > 3.0  # the loop kept real time
     assert min(counts) > 40, counts  # the others kept about 30 frames/s for 4 s
+    assert gaps == [0] * 10, gaps  # and their frames have no gaps meanwhile
+
+
+def test_websocket_clients_are_bounded_with_1013(tmp_path):
+    from websockets.exceptions import ConnectionClosed
+
+    with running_server(tmp_path, max_clients=2) as (base, _):
+        a, b = connect(ws_url(base)), connect(ws_url(base))
+        for ws in (a, b):
+            assert json.loads(ws.recv(timeout=10))["type"] == "frame"
+        with connect(ws_url(base)) as c:
+            with pytest.raises(ConnectionClosed) as closed:
+                c.recv(timeout=10)
+            assert closed.value.rcvd.code == 1013 and "2 clients already watch" in closed.value.rcvd.reason
+        a.close()
+        deadline = time.monotonic() + 10
+        while len(httpx.get(f"{base}/api/state").json()["clients"]) >= 2:
+            assert time.monotonic() < deadline, "the closed client was not let go"
+            time.sleep(0.1)
+        with connect(ws_url(base)) as d:  # a place is free again
+            assert json.loads(d.recv(timeout=10))["type"] == "frame"
+        b.close()
 
 
 def test_frames_envelope_keeps_peaks(srv):

@@ -105,7 +105,9 @@ def test_live_plots_follow_the_simulated_time(browser, served):
         time.sleep(2.5)
         sim = httpx.get(f"{base}/api/state").json()["sim_time_s"]
         shown = float(t_end.inner_text(timeout=T))
-        assert sim - 2.0 < shown <= sim + 1e-6, f"the plots show t = {shown} s at simulated {sim} s"
+        assert sim - 2.0 < shown <= sim + 0.1, (
+            f"the plots show t = {shown} s at simulated {sim} s"
+        )  # (the state: a block older)
         for title in ("velocity", "error omega_ref - omega", "current"):
             c = charts(page)[title]
             assert (c["x_min"], c["x_max"]) == (-5.0, 0.0), c

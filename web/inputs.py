@@ -13,7 +13,7 @@
   dropped.
 - A refused value shows a red line under the input (viser's notifications are global and
   far from the field) until the next accepted value, and the input shows the server's value
-  again.
+  again (written by the sync thread, as every value that shows server state).
 """
 
 from __future__ import annotations
@@ -185,8 +185,7 @@ class LiveInput:
         self.note.visible = True
         if client is not None:
             client.add_notification("Refused", why + kept, color="red", auto_close_seconds=6.0)
-        if self._server is not None:
-            self.handle.value = self._server
+        # the sync thread puts the server's value back in the input (only it writes server state)
 
     def _fit_track(self, v: float) -> None:
         """Grow the slider's track to hold ``v`` (never shrink, never clamp)."""
