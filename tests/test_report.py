@@ -5,12 +5,9 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
-
-from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = Path(os.environ.get("STRIBECK_REAL_DATA") or ROOT.parent / "shared/data/real")
@@ -50,17 +47,6 @@ def report(tmp_path_factory):
     write_csv(tr, tmp / "cog.csv", tr.meta)
     doc = diagnose(tmp / "cog.csv", "--report", tmp / "rep")
     return doc, tmp / "rep"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    playwright = pytest.importorskip("playwright.sync_api")
-    if not Path(CHROMIUM).exists():
-        pytest.fail("Debian's chromium is not installed (apt-get install chromium)")
-    with playwright.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(tempfile.mkdtemp(), executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield ctx
-        ctx.close()
 
 
 def images_loaded(browser, index: Path) -> tuple[list[str], list[bool]]:
