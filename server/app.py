@@ -25,6 +25,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 from fastapi_offline import FastAPIOffline
 from pydantic import ValidationError
+from starlette.datastructures import UploadFile as StarletteUpload
 from starlette.websockets import WebSocketDisconnect
 
 from core.errors import DataError, StribeckError
@@ -80,7 +81,7 @@ class ClientStats:
 
 UPLOAD_BODY_BYTES = UPLOAD_MAX_BYTES + 64 * 1024
 """an upload's body: the file and its multipart framing"""
-BODY_LIMITS = {("POST", "/api/recordings"): UPLOAD_BODY_BYTES}
+BODY_LIMITS = {("POST", "/api/recordings"): UPLOAD_BODY_BYTES, ("POST", "/api/diagnoses"): UPLOAD_BODY_BYTES}
 """request bodies allowed beyond MAX_BODY_BYTES, by (method, path)"""
 
 
@@ -299,12 +300,8 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         summary="Upload a recording: multipart field 'file', an interchange CSV or an MCAP, at most 50 MiB",
     )
     async def upload_recording(file: UploadFile) -> dict:
-        data = await file.read()
-        try:
-            name = await asyncio.to_thread(store.save_upload, file.filename or "", data)
-        except (ValueError, DataError) as exc:  # foreign, truncated, empty, a bad name: nothing is kept
-            raise HTTPException(422, str(exc)) from None
-        return {"name": name, "size_bytes": len(data)}
+        name = await _upload(file)
+        return {"name": name, "size_bytes": (cfg.recordings / name).stat().st_size}
 
     @app.delete("/api/recordings/{name}", dependencies=auth)
     async def delete_recording(name: str) -> dict:
@@ -319,15 +316,45 @@ def create_app(cfg: ServeConfig) -> FastAPI:
             raise HTTPException(404, f"no diagnosis {job_id}")
         return job
 
+    async def _upload(file: UploadFile) -> str:
+        """Keep an uploaded recording in the folder; its name, or 422 (nothing kept)."""
+        data = await file.read()
+        try:
+            return await asyncio.to_thread(store.save_upload, file.filename or "", data)
+        except (ValueError, DataError) as exc:  # foreign, truncated, empty, a bad name
+            raise HTTPException(422, str(exc)) from None
+
     @app.post(
         "/api/diagnoses",
         dependencies=auth,
         status_code=202,
-        summary="Diagnose a recording of the recordings folder: {'recording': NAME}; returns the job (429 if 4 wait)",
+        summary="Diagnose a recording: JSON {'recording': NAME} of the recordings folder, or a multipart upload "
+        "(field 'file', CSV or MCAP, kept in the folder); returns the job (429 if 4 wait)",
+        openapi_extra={
+            "requestBody": {
+                "content": {
+                    "application/json": {"schema": cm.DiagnosisRequest.model_json_schema()},
+                    "multipart/form-data": {
+                        "schema": {"type": "object", "properties": {"file": {"type": "string", "format": "binary"}}}
+                    },
+                }
+            }
+        },
     )
-    async def post_diagnosis(request: Request, req: cm.DiagnosisRequest) -> dict:
+    async def post_diagnosis(request: Request) -> dict:
+        if request.headers.get("content-type", "").startswith("multipart/form-data"):
+            async with request.form() as form:  # closes the spooled file it parsed into
+                file = form.get("file")
+                if not isinstance(file, StarletteUpload):
+                    raise HTTPException(422, "a multipart upload needs its file in the field 'file'")
+                name = await _upload(file)
+        else:
+            try:
+                name = cm.DiagnosisRequest.model_validate_json(await request.body()).recording
+            except ValidationError as exc:
+                raise HTTPException(422, _short(exc)) from None
         try:
-            path = store.path(req.recording, DIAGNOSABLE_NAME)
+            path = store.path(name, DIAGNOSABLE_NAME)
         except NotFoundError as exc:  # (a ValueError too: first)
             raise HTTPException(404, str(exc)) from None
         except ValueError as exc:

@@ -106,6 +106,9 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
     assert r.status_code == 201, r.text
     assert r.json()["name"] == "run1.csv"
     assert httpx.post(f"{base}/api/diagnoses", json={"recording": "run1.csv"}).status_code == 202
+    # or the recording itself, uploaded to the job: kept in the folder under a safe name
+    r = httpx.post(f"{base}/api/diagnoses", files={"file": ("probe (2).csv", data, "text/csv")})
+    assert r.status_code == 202 and r.json()["recording"] == "probe2.csv", r.text
     folder = tmp_path / "recordings"
     before = sorted(p.name for p in folder.iterdir())
     for name, body in (
@@ -114,8 +117,9 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
         ("notes.txt", b"t,u\n"),
         ("empty.csv", b""),
     ):
-        r = httpx.post(f"{base}/api/recordings", files={"file": (name, body, "application/octet-stream")})
-        assert r.status_code == 422 and r.json()["detail"], (name, r.text)
+        for path in ("/api/recordings", "/api/diagnoses"):
+            r = httpx.post(f"{base}{path}", files={"file": (name, body, "application/octet-stream")})
+            assert r.status_code == 422 and r.json()["detail"], (path, name, r.text)
     assert sorted(p.name for p in folder.iterdir()) == before, "a refused upload left something behind"
 
     # over the limit: 413 before the body has all arrived, announced or streamed

@@ -36,6 +36,25 @@ def _niced_chromium(folder: Path) -> str:
     return str(path)
 
 
+def _lower_autogroups(user_data_dirs: list[str]) -> int:
+    """Put the browsers' scheduling groups at nice 19. Playwright starts each browser in a
+    session of its own, and with autogroup scheduling nice orders processes only within a
+    group: the `nice -n 19` launcher alone lowers nothing against the server. Returns how
+    many of the browsers' processes were lowered (root may write /proc/PID/autogroup)."""
+    done = 0
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            cmd = (proc / "cmdline").read_bytes().decode(errors="replace")
+            if any(d in cmd for d in user_data_dirs):
+                (proc / "autogroup").write_text("19")
+                done += 1
+        except OSError:
+            continue
+    return done
+
+
 def bench_panel(
     n_browsers: int = 3, seconds: float = 10.0, n_changes: int = 10, animate_3d: bool = False, nice: bool = True
 ) -> dict:
@@ -48,15 +67,17 @@ def bench_panel(
         with sync_playwright() as p:
             # one browser process each, as three people would have: a background tab of one
             # browser gets no animation frames and would hold its messages back
+            dirs = [tempfile.mkdtemp(prefix="stribeck-bench-browser-") for _ in range(n_browsers)]
             ctxs = [
                 p.chromium.launch_persistent_context(
-                    tempfile.mkdtemp(),
+                    d,
                     executable_path=executable,
                     args=CHROMIUM_ARGS,
                     viewport={"width": 1400, "height": 900},
                 )
-                for _ in range(n_browsers)
+                for d in dirs
             ]
+            niced = _lower_autogroups(dirs) if nice else 0
             pages = [ctx.new_page() for ctx in ctxs]
             for page in pages:
                 page.goto(url)
@@ -96,6 +117,7 @@ def bench_panel(
         "browsers": n_browsers,
         "animate_3d": animate_3d,
         "browsers_niced": nice,
+        "browser_processes_at_autogroup_nice_19": niced,
         **lateness,
         "page_update_hz": float(np.mean(rates)),
         "page_update_hz_min": float(np.min(rates)),
@@ -113,7 +135,11 @@ def bench_panel(
 
 def format_bench_panel(d: dict) -> str:
     view = "3-D view animated" if d["animate_3d"] else "3-D view paused"
-    view += ", browsers at nice 19" if d["browsers_niced"] else ", browsers at normal priority"
+    view += (
+        f", browsers' groups at nice 19 ({d['browser_processes_at_autogroup_nice_19']} processes)"
+        if d["browsers_niced"]
+        else ", browsers at normal priority"
+    )
     lat = f"p50 {d['lateness_p50_ms']:.2f} / p99 {d['lateness_p99_ms']:.2f} / max {d['lateness_max_ms']:.1f} ms"
     upd = f"{d['page_update_hz']:.1f} Hz (slowest {d['page_update_hz_min']:.1f})"
     p2p = f"{d['page_to_page_p50_ms']:.0f} ms (p50, max {d['page_to_page_max_ms']:.0f})"

@@ -115,6 +115,7 @@ class LiveInput:
         self._timer: threading.Timer | None = None
         self._in_flight = False
         self._echo: tuple[tuple[float, float], float] | None = None
+        self._restore = False
         self.sent: list[float] = []
         """values this input submitted, in order (read by tests)"""
         self.handle.on_update(self._on_update)
@@ -185,7 +186,7 @@ class LiveInput:
         self.note.visible = True
         if client is not None:
             client.add_notification("Refused", why + kept, color="red", auto_close_seconds=6.0)
-        # the sync thread puts the server's value back in the input (only it writes server state)
+        self._restore = True  # the sync thread puts the server's value back (only it writes server state)
 
     def _fit_track(self, v: float) -> None:
         """Grow the slider's track to hold ``v`` (never shrink, never clamp)."""
@@ -196,11 +197,16 @@ class LiveInput:
 
     # --- from the server ---------------------------------------------------------------
     def show(self, v: float) -> None:
-        """The server's value (sync thread): shown unless the user's own value is pending."""
+        """The server's value (sync thread): written when it changed (or after a refusal),
+        unless the user's own value is pending. Never on every tick: viser takes a typed
+        value into the handle before its callback runs, and a write in between would put the
+        old value back over it."""
         with self._lock:
+            changed = self._server is None or float(v) != self._server
             self._server = float(v)
-            if self._timer is not None or self._in_flight:
+            if self._timer is not None or self._in_flight or not (changed or self._restore):
                 return
+            self._restore = False
             if self.slider:
                 self._fit_track(self._server)
             if self.handle.value != self._server:
