@@ -64,6 +64,10 @@ def test_network_tab_draws_the_curve_and_reads_small_weights(browser, served):
     field = page.locator("xpath=//label[normalize-space()='W1[1][0]']/following::input[1]")
     until(lambda: field.input_value() == "0.0000887", what="W1[1][0] shown with its digits")
     until(lambda: "8.87e-05" in page.locator("[data-display='weights']").inner_text(), what="the weights table")
+    pruned = page.locator("xpath=//label[normalize-space()='W1[0][1]']/following::input[1]")
+    pruned.fill("0.5")  # a pruned weight: said so beside it, not taken silently
+    page.get_by_text("refused: W1[0][1] is pruned").wait_for(timeout=T)
+    assert httpx.get(f"{base}/api/params").json()["network"]["W1"][0][1] == 0.0
     page.close()
 
 

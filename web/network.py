@@ -91,6 +91,10 @@ class NetworkTab:
     def _send_element(self, client, which: str, row: int, col: int | None, v: float) -> str | None:
         """One element, merged on the loop thread (never a whole matrix from a snapshot: two
         quick edits would lose one)."""
+        mask = (self.ctx.current("network") or {}).get("mask")
+        if which == "W1" and mask is not None and not mask[row][col]:
+            switch = f"{NEURONS[row]} <- {'w_k' if col == 0 else 'w_k-1'}"
+            return f"W1[{row}][{col}] is pruned (the network zeroes it): switch '{switch}' on first"
         return self.ctx.patch_error(client, network={"items": [{"which": which, "row": row, "col": col, "value": v}]})
 
     def sync(self, st: dict) -> None:
