@@ -86,11 +86,11 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
         arrays = {
             "W1": np.array(n.W1 if n.W1 is not None else w.W1, dtype=float),
             "W2": np.array(n.W2 if n.W2 is not None else w.W2, dtype=float),
-            "mask": np.array(n.mask if n.mask is not None else w.mask, dtype=float),
+            "mask": np.array(n.mask if n.mask is not None else w.mask, dtype=int),
         }
         for it in n.items or ():
             arrays[it.which][(it.row,) if it.col is None else (it.row, it.col)] = it.value
-        out["weights"] = make_weights(arrays["W1"], arrays["W2"], arrays["mask"].astype(int))
+        out["weights"] = make_weights(arrays["W1"], arrays["W2"], arrays["mask"])
     if p.reference is not None:
         out["reference_doc"] = p.reference.model_dump()
         _ = replace(s, reference_doc=out["reference_doc"]).reference  # builds it: validates

@@ -40,29 +40,9 @@ class NetworkTab:
                 for j in range(2):
                     on = gui.add_checkbox(f"{NEURONS[i]} <- {'w_k' if j == 0 else 'w_k-1'}", False)
                     on.on_update(lambda e, i=i, j=j, h=on: self._on_mask(e, i, j, h))
-                    val = LiveInput(
-                        gui,
-                        f"W1[{i}][{j}]",
-                        lo=-cm.W1_LIMIT,
-                        hi=cm.W1_LIMIT,
-                        step=1e-4,
-                        decimals=10,
-                        submit=lambda client, v, i=i, j=j: self._send_element(client, "W1", i, j, v),
-                    )
-                    self.w1[i, j] = (on, val)
+                    self.w1[i, j] = (on, self._weight_input(gui, f"W1[{i}][{j}]", "W1", i, j, cm.W1_LIMIT))
         with gui.add_folder("W2 [A]"):
-            self.w2 = [
-                LiveInput(
-                    gui,
-                    f"W2[{i}] ({NEURONS[i]})",
-                    lo=-cm.W2_LIMIT,
-                    hi=cm.W2_LIMIT,
-                    step=1e-4,
-                    decimals=10,
-                    submit=lambda client, v, i=i: self._send_element(client, "W2", i, None, v),
-                )
-                for i in range(3)
-            ]
+            self.w2 = [self._weight_input(gui, f"W2[{i}] ({NEURONS[i]})", "W2", i, None, cm.W2_LIMIT) for i in range(3)]
         self.weights = Html(gui, "")
         self.curve = gui.add_uplot(
             (np.zeros(0), np.zeros(0), np.zeros(0)),
@@ -78,6 +58,17 @@ class NetworkTab:
         )
         self._curve_key = None
         self._mask_shown: dict = {}
+
+    def _weight_input(self, gui, label: str, which: str, row: int, col: int | None, limit: float) -> LiveInput:
+        return LiveInput(
+            gui,
+            label,
+            lo=-limit,
+            hi=limit,
+            step=1e-4,
+            decimals=10,
+            submit=lambda client, v: self._send_element(client, which, row, col, v),
+        )
 
     def _on_mask(self, e, i: int, j: int, handle) -> None:
         if e.client is None:  # the sync thread showing the server's mask

@@ -31,10 +31,8 @@ class TrackResult:
 def cycle_rms(trace: Trace, period_s: float, cycles: int | None = None) -> np.ndarray:
     """RMS velocity error [rps] of each cycle [k*T, (k+1)*T) of a run that starts at t = 0
     (``cycles`` of them, or every one it completes)."""
-    acc = CycleRms(period_s)
-    acc.add(trace["t"], trace["error"])
-    acc.close_if_complete(float(trace["t"][-1]), float(np.median(np.diff(trace["t"]))))
-    return np.asarray(acc.values[:cycles] if cycles is not None else acc.values)
+    rms = cycle_rms_from(trace["t"], trace["error"], period_s, 0.0)
+    return rms[:cycles] if cycles is not None else rms
 
 
 def cycle_rms_from(t_s: np.ndarray, error_rps: np.ndarray, period_s: float, t0_s: float) -> np.ndarray:
