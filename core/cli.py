@@ -228,9 +228,17 @@ def cmd_bench_server(args) -> None:
     if args.browsers:
         from web.bench_panel import bench_panel, format_bench_panel
 
-        d["panel"] = bench_panel(n_browsers=args.browsers, animate_3d=args.animate_3d, nice=not args.browsers_not_niced)
+        d["panel"] = bench_panel(n_browsers=args.browsers, seconds=args.seconds)
         text += "\n" + format_bench_panel(d["panel"])
     _emit(args, d, text)
+
+
+def cmd_soak(args) -> None:
+    from server.soak import format_soak, soak
+
+    say = (lambda line: None) if args.json else (lambda line: print(line, flush=True))
+    d = soak(minutes=args.minutes, seed=args.seed, browser=not args.no_browser, progress=say)
+    _emit(args, d, format_soak(d))
 
 
 def cmd_diagnose(args) -> None:
@@ -412,10 +420,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=64,
         help="websocket clients at once (default 64); one more is closed with code 1013",
     )
+    s.add_argument(
+        "--max-browsers",
+        type=_positive_int,
+        default=8,
+        help="panel browsers at once (default 8); one more is refused with a notice and tries again each second",
+    )
     s.add_argument("--token", help="commands need this token (or set STRIBECK_TOKEN)")
     s.add_argument("--recordings", default="recordings", help="folder for captures")
     s.add_argument("--paramsets", default="paramsets", help="folder for saved parameter sets")
     s.add_argument("--speed", choices=("1", "10", "max"), default="1", help="x1, x10 or as fast as possible")
+    s.add_argument(
+        "--loop",
+        choices=("process", "thread"),
+        default="process",
+        help="the loop in a process of its own (default: its own interpreter lock) or a thread of the server's",
+    )
     s = add("trace", cmd_trace, "what a recording holds (info) or convert it (export --csv)")
     s.add_argument("action", choices=("info", "export"), help="info: what the recording holds; export: convert it")
     s.add_argument("file", help="an MCAP recording")
@@ -423,15 +443,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output file (default: FILE with .csv)")
     s = add("bench-capture", cmd_bench_capture, "writer throughput and loop lateness during a full-rate capture")
     s.add_argument("--duration", type=float, default=20.0, help="length of the live full-rate capture [s]")
-    s = add("bench-server", cmd_bench_server, "lateness, round trip and frame rate with 1 and 10 websocket clients")
-    s.add_argument("--seconds", type=float, default=10.0, help="length of each phase [s] (10 = the lateness window)")
-    s.add_argument("--browsers", type=int, default=3, help="browsers for the panel phase (0 = skip; needs chromium)")
-    s.add_argument("--animate-3d", action="store_true", help="keep the 3-D view animated in the panel phase")
-    s.add_argument(
-        "--browsers-not-niced",
-        action="store_true",
-        help="run the browsers at normal priority (by default nice 19: they stand in for other machines)",
+    s = add(
+        "bench-server",
+        cmd_bench_server,
+        "loop lateness, round trip, cost per watcher and speed max with websocket clients and browsers",
     )
+    s.add_argument("--seconds", type=float, default=60.0, help="length of each phase [s]")
+    s.add_argument("--browsers", type=int, default=3, help="browsers for the panel phases (0 = skip; needs chromium)")
+    s = add("soak", cmd_soak, "the server at real time for a long while under clients, a browser, captures, jobs")
+    s.add_argument("--minutes", type=float, default=60.0, help="how long [min] (5 for a quick look)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the clients' comings and goings")
+    s.add_argument("--no-browser", action="store_true", help="without the panel browser")
     return p
 
 

@@ -209,7 +209,10 @@ class ClosedLoop:
         ``u_ref_A`` [A] is the open-loop current reference (scalar or one value per step).
         ``kernel=run_block.py_func`` runs the same loop in the interpreter.
         """
-        u_ref = np.ascontiguousarray(np.broadcast_to(np.asarray(u_ref_A, dtype=float), (n_steps,)))
+        if isinstance(u_ref_A, (int, float)):  # the live loop's case: np.broadcast_to cost more than the step
+            u_ref = np.full(n_steps, float(u_ref_A))
+        else:
+            u_ref = np.ascontiguousarray(np.broadcast_to(np.asarray(u_ref_A, dtype=float), (n_steps,)))
         if self._sd is not None:
             return self._run_standin(n_steps, u_ref, kernel)
         out = np.empty((7, n_steps))

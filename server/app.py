@@ -35,8 +35,9 @@ from server import commands as cm
 from server.capture import recover_partials
 from server.diagnoses import Diagnoses, QueueFullError
 from server.frames import FRAME_SIGNALS, EnvelopeCache, frame_signals
-from server.hub import Hub
+from server.hub import LATENESS_RING, Hub
 from server.live import LiveSettings
+from server.loop_process import LoopProcess
 from server.loop_thread import CommandError, LoopThread
 from server.paramsets import ParamSets, diff
 
@@ -47,6 +48,8 @@ MAX_WS_MESSAGE_BYTES = 64 * 1024
 CLIENT_QUEUE_FRAMES = 8
 SEND_TIMEOUT_S = 10.0
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+RECORDING_FIELDS = ("name", "size_bytes", "duration_s", "samples", "created", "label", "topics", "recovered", "partial")
+"""what GET /api/recordings lists of each file (partial: cut short, kept readable)"""
 
 
 @dataclass
@@ -62,7 +65,12 @@ class ServeConfig:
     panel: Callable[..., Any] | None = None
     """builds the panel: ``panel(lt, hub, cfg)`` -> an object with ``stop()``; handed in by the
     entry point (``core.cli``), so the server never imports the page"""
+    loop: str = "process"
+    """where the loop runs: "process" (a child process: its own interpreter lock) or "thread"
+    (in this process: tests that reach into the loop)"""
     max_clients: int = 64
+    max_browsers: int = 8
+    """panel browsers at once; one more is refused with a notice (see web/browsers.py)"""
     """websocket clients at once; one more is closed with code 1013 (try again later)"""
     allowed_origins: tuple[str, ...] = ()
     """extra origins (scheme://host:port) allowed on the websocket, beyond loopback and host"""
@@ -118,11 +126,16 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         hub = Hub()
         cfg.recordings.mkdir(parents=True, exist_ok=True)
         app.state.recovered = recover_partials(cfg.recordings)  # captures cut short by a crash
-        lt = LoopThread(hub, LiveSettings(speed=cfg.speed), recordings=cfg.recordings)
-        lt.capture.writer.ensure_started()  # here, not at the first capture: spawning stalls its caller
+        if cfg.loop == "process":
+            lt = LoopProcess(hub, LiveSettings(speed=cfg.speed), recordings=cfg.recordings)
+        else:
+            lt = LoopThread(hub, LiveSettings(speed=cfg.speed), recordings=cfg.recordings)
+            lt.capture.writer.ensure_started()  # here, not at the first capture: spawning stalls its caller
         lt.start()
         while hub.seq == 0 and lt.is_alive():  # the first block (loads the compiled loop) is in
             await asyncio.sleep(0.01)
+        if not lt.is_alive():
+            raise RuntimeError("the loop did not start: see the log above")
         app.state.hub, app.state.loop, app.state.clients = hub, lt, {}
         app.state.panel = None
         app.state.diagnoses = Diagnoses()
@@ -185,6 +198,10 @@ def create_app(cfg: ServeConfig) -> FastAPI:
     @app.get("/api/state", summary="Mode, time, loop figures, latest signals, tracking RMS, trip, error")
     async def get_state(request: Request) -> dict:
         return state_with_clients(request.app)
+
+    @app.get("/api/loop/lateness", summary="Lateness percentiles over each of the last N blocks (benchmarks)")
+    async def get_lateness(request: Request, blocks: int = Query(2000, ge=1, le=LATENESS_RING)) -> dict:
+        return await asyncio.to_thread(request.app.state.hub.lateness, blocks)
 
     @app.get("/api/params", summary="The live settings (controller, gains, network, reference, speed, limits)")
     async def get_params(request: Request) -> dict:
@@ -270,12 +287,7 @@ def create_app(cfg: ServeConfig) -> FastAPI:
             except DataError as exc:
                 out.append({"name": p.name, "size_bytes": p.stat().st_size, "error": str(exc)})
                 continue
-            out.append(
-                {
-                    k: i[k]
-                    for k in ("name", "size_bytes", "duration_s", "samples", "created", "label", "topics", "recovered")
-                }
-            )
+            out.append({k: i[k] for k in RECORDING_FIELDS})
         return out
 
     @app.get("/api/recordings/{name}", summary="Download a recording (MCAP), or ?format=csv for the interchange CSV")

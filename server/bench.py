@@ -1,9 +1,12 @@
-"""``stribeck bench-server``: the server at real-time pacing with 0 (the baseline), 1 and 10
-websocket clients: block lateness p50/p99/max, command round trip (PATCH -> value seen in a
-frame) p50/p99, frames per second per client, loop CPU; and the shutdown time."""
+"""``stribeck bench-server``: the server (its own process) while the NFL tracks at x1, with 0
+(the baseline), 1 and 10 websocket clients and 500 attempted connections: loop lateness over
+every block of each phase (p50/p99/max), command round trip (PATCH -> value seen in a frame),
+frames and bytes per second per client, the server's CPU per client; speed ``max`` against the
+headless loop's rate measured in the same run; and the shutdown time."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import signal
 import threading
@@ -13,15 +16,22 @@ import httpx
 import numpy as np
 from websockets.sync.client import connect
 
+from server import procstat
 from server.subprocess_server import serve_process
 
-TARGETS = {"lateness_p99_ms": 2.0, "round_trip_p99_ms": 20.0, "shutdown_s": 2.0}
+TARGETS = {
+    "lateness_p99_ms": 2.0,
+    "lateness_max_ms": 10.0,
+    "round_trip_p99_ms": 20.0,
+    "shutdown_s": 2.0,
+    "speed_max_ratio": 0.5,
+}
 
 
 class _Client(threading.Thread):
     def __init__(self, url: str) -> None:
         super().__init__(daemon=True)
-        self.url, self.frames, self.stop = url, 0, threading.Event()
+        self.url, self.frames, self.bytes, self.stop = url, 0, 0, threading.Event()
         self.watch: tuple[float, float] | None = None  # (kp to see, time sent)
         self.rtt: list[float] = []
         self.ready = threading.Event()
@@ -30,7 +40,9 @@ class _Client(threading.Thread):
         with connect(self.url) as ws:
             self.ready.set()
             while not self.stop.is_set():
-                m = json.loads(ws.recv(timeout=5))
+                text = ws.recv(timeout=5)
+                self.bytes += len(text)
+                m = json.loads(text)
                 if m["type"] != "frame":
                     continue
                 self.frames += 1
@@ -40,15 +52,45 @@ class _Client(threading.Thread):
                     self.watch = None
 
 
-def _phase(base: str, n_clients: int, seconds: float, n_commands: int) -> dict:
-    """One phase; the server's lateness window holds its last 2000 blocks (10 s at x1), so a
-    phase of 10 s is read off exactly by the state at its end."""
+class Probe:
+    """The server's figures over a stretch of wall time: loop lateness over every block (from
+    ``/api/loop/lateness``) and the CPU of the server's process tree [ms per s]."""
+
+    def __init__(self, base: str, pid: int) -> None:
+        self.base, self.pid = base, pid
+
+    def __enter__(self) -> Probe:
+        self._pids = procstat.tree(self.pid)
+        self._b0 = httpx.get(f"{self.base}/api/state").json()["blocks"]
+        self._c0, self._t0 = procstat.cpu_s(self._pids), time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.wall_s = time.perf_counter() - self._t0
+        self.cpu_ms_per_s = 1e3 * (procstat.cpu_s(self._pids) - self._c0) / self.wall_s
+        st = httpx.get(f"{self.base}/api/state").json()
+        self.state = st
+        self.lateness = httpx.get(f"{self.base}/api/loop/lateness", params={"blocks": st["blocks"] - self._b0}).json()
+
+    def figures(self) -> dict:
+        return {
+            "seconds": self.wall_s,
+            "lateness_blocks": self.lateness["blocks"],
+            "lateness_p50_ms": self.lateness.get("p50_ms"),
+            "lateness_p99_ms": self.lateness.get("p99_ms"),
+            "lateness_max_ms": self.lateness.get("max_ms"),
+            "server_cpu_ms_per_s": self.cpu_ms_per_s,
+            "realtime_factor": self.state["realtime_factor"],
+        }
+
+
+def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
+    base = srv.base
     clients = [_Client(base.replace("http", "ws") + "/ws") for _ in range(n_clients)]
     for c in clients:
         c.start()
         c.ready.wait(10)
-    with httpx.Client() as http:
-        s0, t0 = http.get(f"{base}/api/state").json(), time.perf_counter()
+    with httpx.Client() as http, Probe(base, srv.proc.pid) as probe:
         for i in range(n_commands):
             kp = 0.01 + 1e-4 * (i + 1)
             if clients:
@@ -57,7 +99,8 @@ def _phase(base: str, n_clients: int, seconds: float, n_commands: int) -> dict:
             time.sleep(seconds / max(1, n_commands))
         if not n_commands:
             time.sleep(seconds)
-        s1, wall = http.get(f"{base}/api/state").json(), time.perf_counter() - t0
+        frames = [c.frames for c in clients]
+        sent = [c.bytes for c in clients]
     for c in clients:
         c.stop.set()
     for c in clients:
@@ -65,65 +108,150 @@ def _phase(base: str, n_clients: int, seconds: float, n_commands: int) -> dict:
     rtt = np.array(clients[0].rtt) * 1e3 if clients else None
     return {
         "clients": n_clients,
-        "blocks": s1["blocks"] - s0["blocks"],
-        "lateness_window_blocks": s1["lateness_window_blocks"],
-        "lateness_p50_ms": s1["lateness_p50_ms"],
-        "lateness_p99_ms": s1["lateness_p99_ms"],
-        "lateness_max_ms": s1["lateness_max_ms"],
+        **probe.figures(),
         "round_trip_p50_ms": float(np.percentile(rtt, 50)) if clients else None,
         "round_trip_p99_ms": float(np.percentile(rtt, 99)) if clients else None,
         "round_trips": int(rtt.size) if clients else 0,
-        "frames_per_s_per_client": float(np.mean([c.frames for c in clients]) / wall) if clients else None,
-        "loop_cpu_fraction": (s1["loop_cpu_s"] - s0["loop_cpu_s"]) / wall,
-        "realtime_factor": s1["realtime_factor"],
+        "frames_per_s_per_client": float(np.mean(frames) / probe.wall_s) if clients else None,
+        "bytes_per_s_per_client": float(np.mean(sent) / probe.wall_s) if clients else None,
     }
 
 
-def bench_server(seconds: float = 10.0, n_commands: int = 100) -> dict:
+async def _connections(url: str, n: int, hold_s: float) -> dict:
+    """Open ``n`` websockets at once and hold them: how many watch, how many got 1013."""
+    from websockets.asyncio.client import connect as aconnect
+    from websockets.exceptions import ConnectionClosed
+
+    codes: list[int | None] = []
+
+    async def one() -> None:
+        try:
+            async with aconnect(url, open_timeout=30) as ws:
+                deadline = time.perf_counter() + hold_s
+                while time.perf_counter() < deadline:
+                    await asyncio.wait_for(ws.recv(), 5)
+                codes.append(None)
+        except ConnectionClosed as exc:
+            codes.append(exc.rcvd.code if exc.rcvd else None)
+        except (OSError, TimeoutError):
+            codes.append(-1)
+
+    await asyncio.gather(*(one() for _ in range(n)))
+    return {
+        "attempted": n,
+        "watched": codes.count(None),
+        "refused_1013": codes.count(1013),
+        "failed": len(codes) - codes.count(None) - codes.count(1013),
+    }
+
+
+def headless_steps_per_s(seconds: float = 3.0) -> float:
+    """The loop's own rate in this process, in the server's max-speed blocks [steps/s]."""
+    from core.loop import ClosedLoop, LoopConfig
+    from core.params import GAIN_SETS, NOMINAL_RIG
+    from server.loop_thread import BLOCK_MAX_SPEED_S
+
+    block_steps = round(BLOCK_MAX_SPEED_S / NOMINAL_RIG.dt_s)
+    loop = ClosedLoop(LoopConfig(controller="nfl", gains=GAIN_SETS["sim"]["nfl"]))
+    loop.run(10)  # compile / load the cache outside the timing
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        loop.run(block_steps)
+        n += block_steps
+    return n / (time.perf_counter() - t0)
+
+
+def speed_max(base: str, seconds: float = 5.0) -> float:
+    """Steps per second of the server's loop at speed ``max`` [steps/s], back to x1 after."""
+    httpx.patch(f"{base}/api/params", json={"speed": "max"})
+    time.sleep(1.0)
+    s0, t0 = httpx.get(f"{base}/api/state").json()["sim_time_s"], time.perf_counter()
+    time.sleep(seconds)
+    s1, t1 = httpx.get(f"{base}/api/state").json()["sim_time_s"], time.perf_counter()
+    httpx.patch(f"{base}/api/params", json={"speed": "1"})
+    httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
+    from core.params import NOMINAL_RIG
+
+    return (s1 - s0) / (t1 - t0) / NOMINAL_RIG.dt_s
+
+
+def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int = 500) -> dict:
     """Runs ``stribeck serve`` as its own process (browsers are other processes too) and
     drives it from this one."""
+    headless = headless_steps_per_s()
     with serve_process() as srv:
-        time.sleep(1.0)
-        phases = {f"clients_{n}": _phase(srv.base, n, seconds, n_commands if n else 0) for n in (0, 1, 10)}
+        httpx.post(f"{srv.base}/api/mode", json={"mode": "track", "controller": "nfl"})
+        time.sleep(5.0)  # past the start's own work (imports, the first blocks)
+        phases = {f"clients_{n}": _phase(srv, n, seconds, n_commands if n else 0) for n in (0, 1, 10)}
+        with Probe(srv.base, srv.proc.pid) as probe:
+            conn = asyncio.run(_connections(srv.base.replace("http", "ws") + "/ws", connections, min(10.0, seconds)))
+        phases["connections"] = {**conn, **probe.figures()}
+        max_sps = speed_max(srv.base)
+        scheduling = probe.state.get("loop_scheduling")
+        where = "process" if probe.state.get("loop_process") else "thread"
         t0 = time.perf_counter()
         srv.proc.send_signal(signal.SIGTERM)
         srv.proc.wait(30)
         shutdown = time.perf_counter() - t0
-    base0 = phases["clients_0"]["lateness_p99_ms"]
+    base0 = phases["clients_0"]
+    for n in (1, 10):
+        p = phases[f"clients_{n}"]
+        p["server_cpu_ms_per_s_per_client"] = (p["server_cpu_ms_per_s"] - base0["server_cpu_ms_per_s"]) / n
+        p["lateness_p99_ratio_vs_none"] = p["lateness_p99_ms"] / base0["lateness_p99_ms"]
+    c10 = phases["clients_10"]
     return {
         **phases,
+        "loop": where,
+        "loop_scheduling": scheduling,
+        "headless_steps_per_s": headless,
+        "speed_max_steps_per_s": max_sps,
+        "speed_max_ratio": max_sps / headless,
         "shutdown_s": shutdown,
-        "lateness_p99_ratio_10_clients_vs_none": phases["clients_10"]["lateness_p99_ms"] / base0 if base0 else None,
         "targets": TARGETS,
         "meets_targets": bool(
-            phases["clients_10"]["lateness_p99_ms"] < TARGETS["lateness_p99_ms"]
-            and phases["clients_10"]["round_trip_p99_ms"] < TARGETS["round_trip_p99_ms"]
+            c10["lateness_p99_ms"] < TARGETS["lateness_p99_ms"]
+            and c10["lateness_max_ms"] < TARGETS["lateness_max_ms"]
+            and phases["connections"]["lateness_p99_ms"] < TARGETS["lateness_p99_ms"]
+            and c10["round_trip_p99_ms"] < TARGETS["round_trip_p99_ms"]
             and shutdown < TARGETS["shutdown_s"]
+            and max_sps / headless >= TARGETS["speed_max_ratio"]
         ),
     }
 
 
+def _lat(p: dict) -> str:
+    return (
+        f"lateness p50 {p['lateness_p50_ms']:.2f} / p99 {p['lateness_p99_ms']:.2f} / max {p['lateness_max_ms']:.1f} ms"
+    )
+
+
 def format_bench_server(d: dict) -> str:
     lines = [
-        "stribeck serve at x1, 5 ms blocks, clients in another process "
-        "(targets: lateness p99 < 2 ms, round trip p99 < 20 ms with 10 clients; shutdown < 2 s)"
+        f"stribeck serve at x1, NFL tracking, loop in a {d['loop']} ({d['loop_scheduling']}); clients in another "
+        f"process; lateness over every block (targets: p99 < 2 ms, max < 10 ms; round trip p99 < 20 ms)"
     ]
     for n in (0, 1, 10):
         p = d[f"clients_{n}"]
-        rt = (
-            (
+        extra = "baseline"
+        if n:
+            extra = (
                 f"round trip p50 {p['round_trip_p50_ms']:.1f} / p99 {p['round_trip_p99_ms']:.1f} ms, "
-                f"{p['frames_per_s_per_client']:.1f} frames/s/client"
+                f"{p['frames_per_s_per_client']:.1f} frames/s and {p['bytes_per_s_per_client'] / 1e3:.0f} kB/s "
+                f"per client, {p['server_cpu_ms_per_s_per_client']:.1f} ms/s of server CPU per client, "
+                f"p99 {p['lateness_p99_ratio_vs_none']:.2f}x the baseline's"
             )
-            if n
-            else "baseline, no client"
-        )
         lines.append(
-            f"  {n:2d} clients: lateness p50 {p['lateness_p50_ms']:.3f} / p99 {p['lateness_p99_ms']:.3f} / "
-            f"max {p['lateness_max_ms']:.2f} ms, loop CPU {100 * p['loop_cpu_fraction']:.1f} %; {rt}"
+            f"  {n:2d} clients ({p['lateness_blocks']} blocks): {_lat(p)}; server CPU "
+            f"{p['server_cpu_ms_per_s']:.0f} ms/s; {extra}"
         )
+    c = d["connections"]
     lines.append(
-        f"  lateness p99, 10 clients vs none: {d['lateness_p99_ratio_10_clients_vs_none']:.2f}x; "
-        f"shutdown {d['shutdown_s']:.2f} s; targets met: {d['meets_targets']}"
+        f"  {c['attempted']} connections at once: {c['watched']} watched, {c['refused_1013']} closed with 1013, "
+        f"{c['failed']} failed; {_lat(c)}"
+    )
+    lines.append(
+        f"  speed max: {d['speed_max_steps_per_s'] / 1e6:.2f} M steps/s against {d['headless_steps_per_s'] / 1e6:.2f} "
+        f"headless ({d['speed_max_ratio']:.2f}, target >= 0.5); shutdown {d['shutdown_s']:.2f} s; "
+        f"targets met: {d['meets_targets']}"
     )
     return "\n".join(lines)

@@ -84,14 +84,86 @@ def live_capture(duration_s: float) -> dict:
     }
 
 
+END_TARGET_S = 2.0
+"""a capture reaches its terminal state within this of its last sample or its fault [s]"""
+
+
+def _terminal(http, cid: int, since: float, timeout_s: float = 60.0) -> tuple[dict, float]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        c = http.get(f"/api/captures/{cid}").json()
+        if c["state"] in ("done", "failed", "cancelled"):
+            return c, time.monotonic() - since
+        time.sleep(0.01)
+    return c, float("inf")
+
+
+def _writing(http, cid: int) -> None:
+    deadline = time.monotonic() + 30
+    while http.get(f"/api/captures/{cid}").json()["state"] != "writing" and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
+def faults() -> dict:
+    """Seconds from the end of a capture (its last sample), or from a fault, to its terminal
+    state: a normal end, the writer killed, the folder removed, a full disk (a 256 KiB tmpfs,
+    where this may mount one)."""
+    import os
+    import shutil
+    import signal
+    import subprocess
+
+    out = {}
+    with serve_process() as srv, httpx.Client(base_url=srv.base) as http:
+        rec = srv.folder / "recordings"
+        sig = {"signals": ["omega", "omega_ref", "u", "x"]}
+        cid = http.post("/api/captures", json={**sig, "length_s": 2.0}).json()["id"]
+        _writing(http, cid)
+        c, s = _terminal(http, cid, time.monotonic() + 2.0)  # its last sample: 2 s of x1 after it starts
+        out["normal end"] = {"state": c["state"], "s": max(0.0, s)}
+        cid = http.post("/api/captures", json={**sig, "length_s": 10.0}).json()["id"]
+        _writing(http, cid)
+        time.sleep(1.0)
+        os.kill(http.get("/api/state").json()["writer_pid"], signal.SIGKILL)
+        c, s = _terminal(http, cid, time.monotonic())
+        out["writer killed"] = {"state": c["state"], "s": s}
+        cid = http.post("/api/captures", json={**sig, "length_s": 10.0}).json()["id"]
+        _writing(http, cid)
+        time.sleep(1.0)
+        shutil.rmtree(rec)
+        c, s = _terminal(http, cid, time.monotonic())
+        out["folder removed"] = {"state": c["state"], "s": s}
+        r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(rec)], capture_output=True)
+        if r.returncode == 0:
+            try:
+                cid = http.post("/api/captures", json={**sig, "length_s": 10.0}).json()["id"]
+                grew, size, deadline = None, 0, time.monotonic() + 60
+                while time.monotonic() < deadline:  # the disk filled when the file last grew
+                    now_size = sum(p.stat().st_size for p in rec.glob("*.part"))
+                    if now_size > size:
+                        grew, size = time.monotonic(), now_size
+                    c = http.get(f"/api/captures/{cid}").json()
+                    if c["state"] in ("done", "failed", "cancelled"):
+                        break
+                    time.sleep(0.002)
+                end = time.monotonic()
+                out["disk full"] = {"state": c["state"], "s": end - grew if grew is not None else float("nan")}
+            finally:
+                subprocess.run(["umount", "-l", str(rec)], capture_output=True)
+    return out
+
+
 def bench_capture(duration_s: float = 20.0) -> dict:
     w = writer_throughput()
     live = live_capture(duration_s)
+    f = faults()
+    worst = max(v["s"] for v in f.values())
     return {
         **w,
         "live": live,
-        "targets": {"writer_vs_full_rate": 3.0, "samples_lost": 0},
-        "meets_targets": bool(w["writer_vs_full_rate"] >= 3.0 and live["samples_lost"] == 0),
+        "faults": f,
+        "targets": {"writer_vs_full_rate": 3.0, "samples_lost": 0, "end_s": END_TARGET_S},
+        "meets_targets": bool(w["writer_vs_full_rate"] >= 3.0 and live["samples_lost"] == 0 and worst < END_TARGET_S),
     }
 
 
@@ -107,6 +179,9 @@ def format_bench_capture(d: dict) -> str:
             "loop lateness p99 "
             f"{live['lateness_p99_ms_during_capture']:.3f} ms during, {live['lateness_p99_ms_without_capture']:.3f} ms "
             f"without; real-time factor {live['realtime_factor']:.3f}",
-            f"targets (writer >= 3x full rate, no sample lost) met: {d['meets_targets']}",
+            "a capture's terminal state, seconds after its last sample or its fault: "
+            + ", ".join(f"{k} {v['s']:.2f} s ({v['state']})" for k, v in d["faults"].items()),
+            f"targets (writer >= 3x full rate, no sample lost, every capture ended within {END_TARGET_S:g} s) met: "
+            f"{d['meets_targets']}",
         ]
     )

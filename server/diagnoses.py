@@ -51,6 +51,7 @@ class Job:
     error: str | None = None
     report_dir: Path | None = None
     series: dict | None = None
+    worker_pid: int | None = None
     cancel: threading.Event = field(default_factory=threading.Event)
 
     def public(self) -> dict:
@@ -62,6 +63,7 @@ class Job:
             "progress": self.progress,
             "step": self.step,
             "error": self.error,
+            "worker_pid": self.worker_pid,
             "wall_s": end - self.submitted_wall,
             "result": self.result,
             "report": sorted(p.name for p in self.report_dir.iterdir()) if self.report_dir else [],
@@ -175,11 +177,20 @@ class Diagnoses:
             with self._lock:
                 job.progress, job.step = max(job.progress, min(1.0, float(fraction))), text
 
+        def started(pid: int) -> None:
+            with self._lock:
+                job.worker_pid = pid
+
         report = Path(tempfile.mkdtemp(prefix="stribeck-report-"))
         state, result, series, error = "failed", None, None, None
         try:
             doc = diagnose_file(
-                job.path, progress=progress, cancelled=job.cancel.is_set, timeout_s=self._timeout_s, report_dir=report
+                job.path,
+                progress=progress,
+                cancelled=job.cancel.is_set,
+                timeout_s=self._timeout_s,
+                report_dir=report,
+                started=started,
             )
             series = doc.pop("_series", None) or {}
             doc.pop("report", None)

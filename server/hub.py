@@ -12,9 +12,14 @@ from __future__ import annotations
 
 import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+
+import numpy as np
 
 from core.trace import Trace
+
+LATENESS_RING = 1 << 16
+"""blocks whose lateness the hub keeps for :meth:`Hub.lateness` (5.5 min at x1)"""
 
 
 class Hub:
@@ -25,6 +30,8 @@ class Hub:
         self._state: dict = {}
         self._listeners: list[Callable[[], None]] = []
         self._artifacts: dict = {}
+        self._lat = np.zeros(LATENESS_RING)  # lateness of each block [s], a ring
+        self._lat_n = 0  # blocks recorded so far
 
     def publish(self, trace: Trace, state: dict) -> int:
         with self._lock:
@@ -32,6 +39,11 @@ class Hub:
             self._blocks.append((self._seq, trace))
             self._state = state
             return self._seq
+
+    def set_state(self, state: dict) -> None:
+        """Replace the state without a block (the loop's process has exited: say so)."""
+        with self._lock:
+            self._state = state
 
     def notify_command(self) -> None:
         for fn in list(self._listeners):
@@ -69,6 +81,34 @@ class Hub:
             lost = max(0, first - seq - 1)
             start = max(seq + 1, first) - first
             return list(self._blocks)[start:], lost
+
+    def record_lateness(self, late_s: Iterable[float]) -> None:
+        """The lateness of the blocks just paced [s] (the loop's own view, or its child's)."""
+        v = np.fromiter(late_s, float)
+        with self._lock:
+            i = np.arange(self._lat_n, self._lat_n + v.size) % LATENESS_RING
+            self._lat[i] = v
+            self._lat_n += v.size
+
+    def lateness(self, blocks: int) -> dict:
+        """Percentiles of the lateness of the last ``blocks`` blocks [ms] (every one of them, up
+        to LATENESS_RING), computed here, when asked, not on the loop's time."""
+        with self._lock:
+            n = min(blocks, self._lat_n, LATENESS_RING)
+            i = np.arange(self._lat_n - n, self._lat_n) % LATENESS_RING
+            v = self._lat[i] * 1e3
+        if n == 0:
+            return {"blocks": 0}
+        p50, p99, p999 = np.percentile(v, (50, 99, 99.9))
+        return {
+            "blocks": int(n),
+            "p50_ms": float(p50),
+            "p99_ms": float(p99),
+            "p99_9_ms": float(p999),
+            "max_ms": float(v.max()),
+            "over_2_ms": int((v > 2.0).sum()),
+            "over_10_ms": int((v > 10.0).sum()),
+        }
 
     def set_artifact(self, name: str, value) -> None:
         """Publish a finished result (identification, training): immutable data, replaced whole."""

@@ -33,25 +33,32 @@ from core.params import NOMINAL_FRICTION, NOMINAL_RIG
 from core.recording.names import LIBRARY
 from core.reference import PAPER_REFERENCE, Constant
 from core.trace import Trace
+from core.trips import scan_block
 from server import commands as cm
 from server.capture import CaptureEngine
 from server.hub import Hub
 from server.live import LiveSettings, apply_patch, settings_doc
 from server.paramsets import flatten
+from server.procstat import RT_PRIORITY, name_thread, set_realtime
 
 log = logging.getLogger("stribeck.loop")
 
 BLOCK_S = 0.005
 """wall-clock length of one block when paced [s]: 200 blocks per second at x1 and x10"""
-BLOCK_MAX_SPEED_S = 0.1
-"""block length when running as fast as possible [s]"""
-SNAPSHOT_EVERY_S = 0.004
+BLOCK_MAX_SPEED_S = 1.0
+"""block length when running as fast as possible [s]: the per-block bookkeeping (checks,
+cycles, captures, hand-off; about 0.3 ms) then costs about as much as the 10 000 steps, not
+ten times as much as 1 000"""
+SNAPSHOT_EVERY_S = 0.01
 """the state snapshot is rebuilt at most this often [s] (and after every command): clients
-read it at up to 60 Hz; at max speed rebuilding it every block would cost more than the loop"""
+read it at up to 60 Hz, and the signals themselves come whole with the blocks; rebuilding it
+every block (and, with the loop in its own process, sending it) cost as much as the step"""
 CYCLE_HISTORY = 200
 """cycles of RMS error the state lists (the latest)"""
 LATENESS_WINDOW = 2000
 """blocks over which lateness percentiles are taken"""
+STALL_S = 0.25
+"""a block this late [s] is a stall: an event, and the loop goes on from now without catching up"""
 LATENESS_EVERY_S = 0.2
 """the lateness percentiles in the state are this fresh [s]"""
 
@@ -69,26 +76,6 @@ class Applied:
     detail: dict
 
 
-def _run_length(flags: np.ndarray, carry: int) -> tuple[int, int]:
-    """Longest run of True in ``flags`` counting ``carry`` Trues before it; and the new carry."""
-    if flags.all():
-        return carry + flags.size, carry + flags.size
-    idx = np.flatnonzero(~flags)
-    runs = np.diff(np.concatenate([[-1], idx, [flags.size]])) - 1
-    longest = max(carry + int(idx[0]), int(runs.max()))
-    return longest, int(flags.size - idx[-1] - 1)
-
-
-def _net_time(flags: np.ndarray, carry: int) -> tuple[int, int]:
-    """Net count of True over False, floored at zero: S_k = max(0, S_{k-1} +/- 1), from
-    ``carry``. Continuous saturation counts its full length; gains that chatter at the clamp
-    most of the time (an unstable loop at the Nyquist rate) accumulate too, which a run of
-    consecutive samples would miss. Returns (largest S in the block, S at its end)."""
-    c = np.cumsum(np.where(flags, 1, -1))
-    s = np.maximum(carry + c, c - np.minimum(np.minimum.accumulate(c), 0))
-    return int(s.max()), int(s[-1])
-
-
 class LoopThread(threading.Thread):
     def __init__(
         self,
@@ -97,12 +84,17 @@ class LoopThread(threading.Thread):
         rig=NOMINAL_RIG,
         friction=NOMINAL_FRICTION,
         recordings: Path = Path("recordings"),
+        realtime: bool = True,
     ):
+        """``realtime``: ask for the real-time scheduling class while paced (see
+        :func:`server.procstat.set_realtime`)."""
         super().__init__(name="stribeck-loop", daemon=True)
         self.hub = hub
         self._commands: queue.Queue = queue.Queue()
         self._stop_event = threading.Event()
-        self._workers = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="stribeck-train")
+        self._workers = cf.ThreadPoolExecutor(  # started by the loop: leave its real-time class
+            max_workers=1, thread_name_prefix="stribeck-train", initializer=set_realtime, initargs=(None,)
+        )
         # --- everything below is touched by the loop thread only -------------------------
         self.s = settings or LiveSettings()
         self.rig, self.friction = rig, friction
@@ -137,6 +129,12 @@ class LoopThread(threading.Thread):
         self._snap_wall = 0.0
         self._mode_to: str | None = None
         self._source = "api"
+        self.realtime = realtime
+        self.scheduling = "normal"
+        """the loop thread's scheduling class, as the kernel granted it"""
+        self._paced: bool | None = None
+        self.extra_state: dict = {}
+        """constant entries for the state (the loop's process, when it runs in one)"""
 
     # --- public, any thread --------------------------------------------------------------
     def submit(self, command, source: str = "api") -> cf.Future:
@@ -159,6 +157,7 @@ class LoopThread(threading.Thread):
 
     # --- the loop ------------------------------------------------------------------------
     def run(self) -> None:
+        name_thread("stribeck-loop")
         cpu0 = time.thread_time()
         while not self._stop_event.is_set():
             start = time.perf_counter()
@@ -197,6 +196,9 @@ class LoopThread(threading.Thread):
 
     def _pace(self, start: float) -> None:
         speed = self.s.speed_factor
+        if (speed is not None) != self._paced:  # real time when paced; never while it runs flat out
+            self._paced = speed is not None
+            self.scheduling = set_realtime(RT_PRIORITY if self._paced and self.realtime else None)
         now = time.perf_counter()
         self._rate.append((now, self.loop.t_s))
         if speed is None:
@@ -212,8 +214,12 @@ class LoopThread(threading.Thread):
             self._stop_event.wait(deadline - now)
         late = time.perf_counter() - deadline
         self._lateness.append(max(0.0, late))
-        if late > 0.25:  # fell far behind (a stall): start a new time base, don't sprint
+        self.hub.record_lateness((max(0.0, late),))
+        if late > STALL_S:  # fell far behind (stopped, swapped out): a new time base, no sprint
             self._anchor = None
+            if self.blocks > 1:  # the first block loads the compiled loop: slow, not a stall
+                self._event("stall", length_s=round(late, 3))
+                log.warning("the loop stalled for %.3f s; it goes on at real time from now", late)
 
     def _block_steps(self) -> int:
         """Steps per block: BLOCK_S of wall time when paced (x10 steps ten times as many per
@@ -473,10 +479,22 @@ class LoopThread(threading.Thread):
 
     # --- trips -----------------------------------------------------------------------------
     def _check(self, tr: Trace) -> None:
-        x = self.loop.x
-        sig = (tr["omega"], tr["u"], tr["theta"], tr["friction_hat"])
-        finite = np.isfinite(x).all() and np.isfinite(self.loop.cs).all()
-        if not (finite and all(np.isfinite(a).all() for a in sig)):
+        lim = self.s.limits
+        finite, w_max, outward, end_stop, longest, follow, peak, sat = scan_block(
+            tr["omega"],
+            tr["u"],
+            tr["theta"],
+            tr["x"],
+            tr["friction_hat"],
+            tr["error"],
+            lim.travel_limit_m,
+            self.rig.stroke_rev,
+            lim.following_error_rps,
+            self.rig.i_max_A,
+            self._runs["follow"],
+            self._runs["sat"],
+        )
+        if not (finite and np.isfinite(self.loop.x).all() and np.isfinite(self.loop.cs).all()):
             last = tr["theta"][np.isfinite(tr["theta"])]
             theta = float(np.clip(last[-1], -self.rig.stroke_rev, self.rig.stroke_rev)) if last.size else 0.0
             self.loop.reset_state(theta)
@@ -485,29 +503,22 @@ class LoopThread(threading.Thread):
         driving = self.mode in ("track", "identify") or self.activity == "homing"
         if not driving:
             return
-        lim = self.s.limits
         dt = self.rig.dt_s
-        w, u, pos = tr["omega"], tr["u"], tr["x"]
-        if np.abs(w).max() > lim.overspeed_rps:
-            self._safe_stop("overspeed", f"|omega| {np.abs(w).max():.1f} rps > {lim.overspeed_rps} rps")
+        if w_max > lim.overspeed_rps:
+            self._safe_stop("overspeed", f"|omega| {w_max:.1f} rps > {lim.overspeed_rps} rps")
             return
-        outward = (np.abs(pos) > lim.travel_limit_m) & (pos * w > 0)
-        end_stop = np.abs(tr["theta"]) >= self.rig.stroke_rev
-        if outward.any() or end_stop.any():
-            what = "end stop contact" if end_stop.any() else f"|x| beyond the soft limit {lim.travel_limit_m} m"
+        if outward or end_stop:
+            what = "end stop contact" if end_stop else f"|x| beyond the soft limit {lim.travel_limit_m} m"
             self._safe_stop("travel_limit", what)
             return
-        following = self.loop.config.controller != "open_loop" and self.activity is None
-        if following:
-            longest, self._runs["follow"] = _run_length(
-                np.abs(tr["error"]) > lim.following_error_rps, self._runs["follow"]
-            )
+        if self.loop.config.controller != "open_loop" and self.activity is None:
+            self._runs["follow"] = follow
             if longest * dt > lim.following_error_s:
                 self._safe_stop(
                     "following_error", f"|omega_ref - omega| > {lim.following_error_rps} rps for {longest * dt:.2f} s"
                 )
                 return
-        peak, self._runs["sat"] = _net_time(np.abs(u) >= self.rig.i_max_A, self._runs["sat"])
+        self._runs["sat"] = sat
         if peak * dt > lim.saturation_s:
             self._safe_stop("saturation", f"current at the {self.rig.i_max_A} A clamp for a net {peak * dt:.2f} s")
 
@@ -581,5 +592,9 @@ class LoopThread(threading.Thread):
             "training": {k: v for k, v in tp.items() if k != "sse_per_epoch"},
             "params": settings_doc(self.s),
             "captures": self.capture.snapshot(),
+            "writer_restarts": self.capture.writer.restarts,
+            "writer_pid": self.capture.writer.process.pid if self.capture.writer.process is not None else None,
             "events": list(self.events)[-20:],
+            "loop_scheduling": self.scheduling,
+            **self.extra_state,
         }

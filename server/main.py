@@ -3,6 +3,7 @@ Ctrl-C or SIGTERM stops uvicorn, whose lifespan stops the loop thread; the ports
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import sys
@@ -34,9 +35,17 @@ class BoundedWebSocketProtocol(WebSocketsSansIOProtocol):
 
 
 class Server(uvicorn.Server):
-    """uvicorn's server that says where it listens once it does."""
+    """uvicorn's server that says where it listens once it does, and exits 0 after a stop by
+    SIGTERM or SIGINT (uvicorn raises the signal again once it has shut down, which made the
+    exit status 143 or 130 for what is this server's normal way out)."""
 
     announce: str | None = None
+
+    @contextlib.contextmanager
+    def capture_signals(self):
+        with super().capture_signals():
+            yield
+            self._captured_signals.clear()
 
     async def startup(self, sockets=None) -> None:
         await super().startup(sockets)
@@ -78,6 +87,8 @@ def serve(args, panel=None) -> int:
         panel_port=None if args.no_panel else args.panel_port,
         panel=panel,
         max_clients=args.max_clients,
+        max_browsers=args.max_browsers,
+        loop=args.loop,
     )
     server = make_server(cfg)
     server.announce = f"stribeck: API on http://{cfg.host}:{cfg.port}/api (docs: /docs, websocket: /ws)" + (

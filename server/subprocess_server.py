@@ -45,7 +45,7 @@ class Served:
 
 
 @contextlib.contextmanager
-def serve_process(panel: bool = False, folder: Path | None = None) -> Iterator[Served]:
+def serve_process(panel: bool = False, folder: Path | None = None, loop: str = "process") -> Iterator[Served]:
     """Start the server, wait until it announces its ports, stop it with SIGTERM afterwards."""
     folder = Path(folder or tempfile.mkdtemp())
     port = free_port()
@@ -62,6 +62,7 @@ def serve_process(panel: bool = False, folder: Path | None = None) -> Iterator[S
         str(folder / "paramsets"),
     ]
     cmd += ["--panel-port", str(free_port())] if panel else ["--no-panel"]
+    cmd += ["--loop", loop]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         api = panel_url = None

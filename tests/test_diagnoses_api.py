@@ -150,3 +150,26 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
                 answer += s.recv(65536)
         assert answer.startswith(b"HTTP/1.1 413"), (header, answer[:200])
     assert sorted(p.name for p in folder.iterdir()) == before
+
+
+def test_a_killed_worker_fails_its_job_with_a_reason_and_the_next_job_runs(srv):
+    import os
+    import signal
+
+    base = srv
+    j1 = httpx.post(f"{base}/api/diagnoses", json={"recording": "cogging.csv"}).json()
+    deadline = time.monotonic() + 60
+    while (j := httpx.get(f"{base}/api/diagnoses/{j1['id']}").json())["worker_pid"] is None:
+        assert time.monotonic() < deadline, "the job never started its worker"
+        time.sleep(0.05)
+    os.kill(j["worker_pid"], signal.SIGKILL)
+    while (j := httpx.get(f"{base}/api/diagnoses/{j1['id']}").json())["state"] in ("queued", "running"):
+        assert time.monotonic() < deadline, "the killed job never ended"
+        time.sleep(0.1)
+    assert j["state"] == "failed" and "was killed (signal 9)" in j["error"], j
+    j2 = httpx.post(f"{base}/api/diagnoses", json={"recording": "cogging.csv"}).json()
+    deadline = time.monotonic() + 240
+    while (j := httpx.get(f"{base}/api/diagnoses/{j2['id']}").json())["state"] in ("queued", "running"):
+        assert time.monotonic() < deadline, "the next job did not finish"
+        time.sleep(0.3)
+    assert j["state"] == "done" and j["result"]["top_effect"] == "cogging", j

@@ -183,3 +183,26 @@ def test_two_quick_weight_edits_from_two_pages_both_land(browser, served):
     assert w[2][1] == pytest.approx(11308.0, rel=1e-3)  # the others kept
     a.close()
     b.close()
+
+
+def test_a_browser_beyond_max_browsers_is_told_and_gets_in_when_one_leaves(browser, tmp_path):
+    from serverutil import app_of, running_server
+
+    from server.subprocess_server import free_port
+    from web.browsers import refusal_reason
+
+    with running_server(tmp_path, panel_port=free_port(), max_browsers=1) as (_, server):
+        url = f"http://127.0.0.1:{app_of(server).state.panel.port}"
+        a = open_page(browser, url)
+        b = browser.new_page()
+        b.goto(url)
+        b.bring_to_front()
+        b.get_by_text(refusal_reason(1)).wait_for(timeout=T)  # the viser client's "Connection rejected" notice
+        assert b.get_by_text("simulated robot drive with friction").count() == 0  # no GUI was replayed to it
+        t_a = a.locator("[data-display='t [s]']")
+        first = t_a.inner_text()
+        until(lambda: t_a.inner_text() != first, what="the first page goes on updating")
+        a.close()
+        b.bring_to_front()
+        b.get_by_text("simulated robot drive with friction").wait_for(timeout=T)  # it tries again each second
+        b.close()

@@ -96,7 +96,7 @@ def test_each_trip_is_a_safe_stop_and_the_server_keeps_serving(fast, reason, pat
 def test_non_finite_state_trips_and_recovers(tmp_path):
     from serverutil import app_of
 
-    with running_server(tmp_path, speed="max") as (base, server):
+    with running_server(tmp_path, speed="max", loop="thread") as (base, server):
         httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
         lt = app_of(server).state.loop
 

@@ -18,6 +18,9 @@ WINDOW_S = 5.0
 """live plots show the last few seconds [s]"""
 PLOT_BUCKETS = 600
 """min/max buckets over the window"""
+PLOT_EVERY = 2
+"""the plots are sent every PLOT_EVERY-th sync (15 Hz at a 30 Hz sync): they are the largest
+messages the page gets, and every browser gets each one"""
 PLOTS_WIDTH_PX = 640
 """the panel's width, docked left (the 3-D view takes what is left)"""
 
@@ -55,20 +58,25 @@ class LivePlots:
         self.panel.set_width(PLOTS_WIDTH_PX)
         self._env = RollingEnvelope(["omega", "omega_ref", "error", "u", "friction_hat"], WINDOW_S, PLOT_BUCKETS)
         self._rms_key = None
+        self._tick = 0
+        self._fresh = False
 
     def sync(self, st: dict, blocks: list) -> None:
         """New blocks (seq, trace) from the hub, and the state snapshot."""
         for _, tr in blocks:
             self._env.add(tr["t"], tr.signals)
-        if blocks:
+        self._fresh = self._fresh or bool(blocks)
+        self._tick += 1
+        if self._fresh and self._tick % PLOT_EVERY == 0:
+            self._fresh = False
             self.plot_time.content = plot_time_html(self._env.t_end)
             for plot, names in (
                 (self.plot_w, ["omega", "omega_ref"]),
                 (self.plot_e, ["error"]),
                 (self.plot_u, ["u", "friction_hat"]),
             ):
-                x, *ys = self._env.line(names)
-                plot.data = (x - self._env.t_end, *ys)
+                x, *ys = self._env.line(names)  # float32: half the bytes, and finer than the pixels
+                plot.data = tuple(a.astype(np.float32) for a in (x - self._env.t_end, *ys))
         rms = st.get("cycle_rms_history_rps") or []
         if (len(rms), st.get("mode")) != self._rms_key:
             self._rms_key = (len(rms), st.get("mode"))

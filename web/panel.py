@@ -23,6 +23,8 @@ import viser
 
 from server.diagnoses import Diagnoses
 from server.hub import Hub
+from server.procstat import name_thread
+from web.browsers import limit_browsers
 from web.context import Ctx
 from web.diagnose import DiagnoseTab
 from web.experiment import ExperimentTab
@@ -38,8 +40,9 @@ log = logging.getLogger("stribeck.panel")
 
 MAIN_WIDTH_PX = 470
 """the control panel, docked right: the tabs fit one row"""
-SYNC_HZ = 20.0
-SCENE_EVERY = 2
+SYNC_HZ = 30.0
+"""the displays follow the loop at this rate [Hz] (the plots at a lower one: web.liveplots)"""
+SCENE_EVERY = 3
 """the 3-D view moves at SYNC_HZ / SCENE_EVERY: every change re-renders it in every browser"""
 
 
@@ -56,11 +59,13 @@ class Panel:
         paramsets: Path,
         diagnoses: Diagnoses,
         rig,
+        max_browsers: int = 8,
     ) -> None:
         """``submit(command, source)`` is the loop thread's command path; ``rig`` its
-        parameters (read only)."""
+        parameters (read only); at most ``max_browsers`` watch (see :mod:`web.browsers`)."""
         self.hub = hub
         self.server = viser.ViserServer(host=host, port=port, label="stribeck", verbose=False)
+        limit_browsers(self.server, max_browsers)
         self.server.gui.configure_theme(dark_mode=False, show_logo=False)
         self._stop = threading.Event()
         self.ctx = Ctx(
@@ -112,6 +117,7 @@ class Panel:
 
     # --- sync: hub -> widgets (its own thread) ---------------------------------------------
     def _sync(self) -> None:
+        name_thread("stribeck-sync")
         period = 1.0 / SYNC_HZ
         while not self._stop.is_set():
             t0 = time.perf_counter()
@@ -153,4 +159,5 @@ def make_panel(lt, hub: Hub, cfg, diagnoses: Diagnoses) -> Panel:
         paramsets=cfg.paramsets,
         diagnoses=diagnoses,
         rig=lt.rig,
+        max_browsers=cfg.max_browsers,
     )

@@ -6,14 +6,21 @@ in the server's process it would take the interpreter lock from the real-time lo
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
+import os
 import queue
 from pathlib import Path
 
 from core.errors import DataError, StribeckError
 
+WORKER_NICE = 10
+"""the diagnosis process's nice value: it yields the CPU to the loop and the web threads"""
+
 
 def _child(path: str, q, report_dir: str | None) -> None:
+    with contextlib.suppress(OSError):
+        os.nice(WORKER_NICE)
     try:
         from core.diagnosis.data import load
         from core.diagnosis.pipeline import diagnose
@@ -35,10 +42,16 @@ def _child(path: str, q, report_dir: str | None) -> None:
 
 
 def diagnose_file(
-    path: Path, progress=None, cancelled=lambda: False, timeout_s: float = 600.0, report_dir: Path | None = None
+    path: Path,
+    progress=None,
+    cancelled=lambda: False,
+    timeout_s: float = 600.0,
+    report_dir: Path | None = None,
+    started=None,
 ) -> dict:
     """The diagnosis of the recording at ``path`` (with ``_series``; with ``report_dir`` also
-    its report written there, ``doc["report"]`` the index), run in a spawned process.
+    its report written there, ``doc["report"]`` the index), run in a spawned process
+    (``started(pid)`` is told its process id).
     Raises DataError for a recording the diagnosis refuses, RuntimeError if it fails, is
     cancelled or takes longer than ``timeout_s``."""
     ctx = mp.get_context("spawn")
@@ -50,6 +63,8 @@ def diagnose_file(
         daemon=True,
     )
     p.start()
+    if started is not None:
+        started(p.pid)
     waited = 0.0
     try:
         while True:
@@ -60,7 +75,9 @@ def diagnose_file(
             except queue.Empty:
                 waited += 0.2
                 if not p.is_alive() and q.empty():
-                    raise RuntimeError(f"the diagnosis process ended without a result (exit {p.exitcode})") from None
+                    code = p.exitcode
+                    how = f"was killed (signal {-code})" if code is not None and code < 0 else f"exited ({code})"
+                    raise RuntimeError(f"the diagnosis process {how} without a result") from None
                 if waited > timeout_s:
                     raise RuntimeError(f"the diagnosis took longer than {timeout_s:.0f} s") from None
                 continue

@@ -50,8 +50,11 @@ def read_csv(path) -> Trace:
     header = next(csv.reader([lines[i]]))
     if "t" not in header:
         raise DataError(f"{path}: the header has no 't' column")
+    rows = [ln for ln in lines[i + 1 :] if ln.strip()]
+    if not rows:
+        raise DataError(f"{path}: no data rows after the header")
     try:
-        data = np.loadtxt(io.StringIO("\n".join(lines[i + 1 :])), delimiter=",", ndmin=2)
+        data = np.loadtxt(io.StringIO("\n".join(rows)), delimiter=",", ndmin=2)
     except ValueError as exc:
         raise DataError(f"{path}: malformed data rows: {exc}") from None
     if data.shape[1] != len(header):

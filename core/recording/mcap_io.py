@@ -10,18 +10,22 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import orjson
+from mcap.data_stream import RecordBuilder
 from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+from zstandard import ZstdError
 
 from core.errors import DataError
 from core.names import SIGNAL_UNITS
@@ -38,6 +42,21 @@ from core.recording.names import (
     TOPIC_STATE,
 )
 from core.trace import Trace
+
+READ_ERRORS = (
+    McapError,
+    ValueError,
+    EOFError,
+    KeyError,
+    IndexError,
+    TypeError,
+    OverflowError,
+    struct.error,
+    ZstdError,
+    OSError,
+)
+"""what mcap's reader (and zstd, and JSON) raise on a malformed file: each becomes a DataError
+(found by tests/fuzz_readers.py)"""
 
 
 def state_schema(signals: list[str]) -> bytes:
@@ -96,7 +115,13 @@ class _DirectStream:
         pass
 
     def close(self) -> None:
-        os.close(self._fd)
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    @property
+    def fd(self) -> int:
+        return self._fd
 
 
 class TraceWriter:
@@ -154,8 +179,20 @@ class TraceWriter:
         doc = {"t": t_ns * 1e-9, "kind": kind, "detail": detail or {}}
         self._w.add_message(self._events, t_ns, orjson.dumps(doc), t_ns)
 
-    def finish(self) -> None:
+    def finish(self, close: bool = True) -> None:
+        """Write the summary and the footer; ``close=False`` keeps the file open (see :attr:`fd`)."""
         self._w.finish()
+        if close:
+            self._f.close()
+
+    @property
+    def fd(self) -> int:
+        """the open file's descriptor (-1 once closed): what the disk holds stays readable
+        through it after the folder was removed"""
+        return self._f.fd
+
+    def abandon(self) -> None:
+        """Close the file without finishing it (after a write error: see :func:`close_in_place`)."""
         self._f.close()
 
 
@@ -175,10 +212,48 @@ class Recording:
     attachments: dict[str, bytes] = field(default_factory=dict)
 
 
+class _ClampedFile:
+    """A file whose ``read(n)`` never asks for more than is left: a corrupt record length
+    would otherwise make mcap's reader allocate that many bytes (MemoryError, or worse). Not
+    an ``io`` class: mcap would wrap that in a buffer of its own."""
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "rb")  # noqa: SIM115 -- closed by close()
+        self._size = os.fstat(self._f.fileno()).st_size
+
+    def read(self, n: int = -1) -> bytes:
+        if n is not None and n > 0:
+            n = min(n, max(0, self._size - self._f.tell()))
+            if n == 0:
+                return b""
+        return self._f.read(n)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def seekable(self) -> bool:
+        return True
+
+    def readable(self) -> bool:
+        return True
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def _open(path: Path):
     path = Path(path)
     try:
-        f = open(path, "rb")  # noqa: SIM115 -- caller closes
+        f = _ClampedFile(path)  # caller closes
     except OSError as exc:
         raise DataError(f"cannot open recording {path}: {exc.strerror}") from None
     head = f.read(8)
@@ -187,6 +262,11 @@ def _open(path: Path):
         f.close()
         raise DataError(f"{path} is not an MCAP file (bad magic)")
     return f
+
+
+def _obj(v) -> dict:
+    """A metadata value that should be a JSON object (a foreign or damaged file may hold anything)."""
+    return v if isinstance(v, dict) else {}
 
 
 def _decode_meta(m: dict[str, str]) -> dict:
@@ -216,24 +296,24 @@ def read_recording(path: Path) -> Recording:
                     rec.events.append(doc)
             rec.metadata = {m.name: _decode_meta(m.metadata) for m in reader.iter_metadata()}
             rec.attachments = {a.name: a.data for a in reader.iter_attachments()}
-        except (McapError, ValueError, EOFError, KeyError) as exc:
+        except READ_ERRORS as exc:
             raise DataError(f"{path} is not a readable MCAP recording: {exc}") from None
     rec.trace = Trace(
         {k: np.asarray(v, dtype=float) for k, v in cols.items()},
-        {"source": "stribeck", **rec.metadata.get(METADATA_RECORDING, {})},
+        {"source": "stribeck", **_obj(rec.metadata.get(METADATA_RECORDING))},
     )
     return rec
 
 
 def csv_meta(rec: Recording) -> dict:
     """The interchange CSV's metadata lines for a recording."""
-    m = rec.metadata.get(METADATA_RECORDING, {})
-    out = {"source": m.get("source", "sim")}
+    m = _obj(rec.metadata.get(METADATA_RECORDING))
+    out = {"source": str(m.get("source", "sim"))}
     if m.get("protocol"):
-        out["protocol"] = m["protocol"]
-    if m.get("controller"):
+        out["protocol"] = str(m["protocol"])
+    if isinstance(m.get("controller"), str) and m["controller"]:
         out["controller"] = m["controller"]
-        gains = (m.get("gains") or {}).get(m["controller"])
+        gains = _obj(m.get("gains")).get(m["controller"])
         if gains:
             out["gains"] = gains
     return out
@@ -247,7 +327,8 @@ def info(path: Path) -> dict:
             reader = make_reader(f)
             summary = reader.get_summary()
             if summary is None or summary.statistics is None:
-                raise DataError(f"{path} has no summary (an unfinished capture? it is recovered on the next start)")
+                f.seek(0)
+                return {"name": path.name, "size_bytes": path.stat().st_size, **_scan_info(f, path)}
             st = summary.statistics
             topics = []
             for cid, ch in sorted(summary.channels.items()):
@@ -261,10 +342,10 @@ def info(path: Path) -> dict:
                 )
             meta = {m.name: _decode_meta(m.metadata) for m in reader.iter_metadata()}
             header = reader.get_header()
-        except McapError as exc:
+        except READ_ERRORS as exc:
             raise DataError(f"{path} is not a readable MCAP recording: {exc}") from None
     samples = next((t["messages"] for t in topics if t["topic"] == TOPIC_STATE), 0)
-    rec_meta = meta.get(METADATA_RECORDING, {})
+    rec_meta = _obj(meta.get(METADATA_RECORDING))
     return {
         "name": path.name,
         "size_bytes": path.stat().st_size,
@@ -275,11 +356,126 @@ def info(path: Path) -> dict:
         "end_s": st.message_end_time * 1e-9,
         "duration_s": (st.message_end_time - st.message_start_time) * 1e-9,
         "samples": samples,
-        "label": (rec_meta.get("capture") or {}).get("label", ""),
+        "label": _obj(rec_meta.get("capture")).get("label", ""),
         "created": rec_meta.get("created", ""),
         "recovered": METADATA_RECOVERY in meta,
+        "partial": METADATA_RECOVERY in meta,  # cut short: by a crash, a full disk, a removed folder
         "metadata": meta,
     }
+
+
+def _scan_info(f, path: Path) -> dict:
+    """:func:`info` of a file without a summary (closed in place after a write error), read
+    through once."""
+    channels: dict[int, Channel] = {}
+    schemas: dict[int, Schema] = {}
+    counts: dict[int, int] = {}
+    meta: dict = {}
+    library, t0, t1, n = "", None, None, 0
+    complete = False
+    for r in StreamReader(f, validate_crcs=True).records:
+        if isinstance(r, Header):
+            library = r.library
+        elif isinstance(r, Schema):
+            schemas[r.id] = r
+        elif isinstance(r, Channel):
+            channels[r.id] = r
+        elif isinstance(r, Metadata):
+            meta[r.name] = _decode_meta(r.metadata)
+        elif isinstance(r, Message):
+            counts[r.channel_id] = counts.get(r.channel_id, 0) + 1
+            t0 = r.log_time if t0 is None else min(t0, r.log_time)
+            t1 = r.log_time if t1 is None else max(t1, r.log_time)
+            n += 1
+        elif isinstance(r, Footer):
+            complete = True
+    if not complete:
+        raise DataError(f"{path} is not a finished MCAP (an interrupted capture? it is recovered on the next start)")
+    topics = [
+        {
+            "topic": ch.topic,
+            "schema": schemas[ch.schema_id].name if ch.schema_id in schemas else None,
+            "messages": counts.get(cid, 0),
+        }
+        for cid, ch in sorted(channels.items())
+    ]
+    rec_meta = _obj(meta.get(METADATA_RECORDING))
+    t0, t1 = t0 or 0, t1 or 0
+    return {
+        "library": library,
+        "topics": topics,
+        "messages": n,
+        "start_s": t0 * 1e-9,
+        "end_s": t1 * 1e-9,
+        "duration_s": (t1 - t0) * 1e-9,
+        "samples": next((t["messages"] for t in topics if t["topic"] == TOPIC_STATE), 0),
+        "label": _obj(rec_meta.get("capture")).get("label", ""),
+        "created": rec_meta.get("created", ""),
+        "recovered": METADATA_RECOVERY in meta,
+        "partial": METADATA_RECOVERY in meta,  # cut short: by a crash, a full disk, a removed folder
+        "metadata": meta,
+    }
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _records_end(fd: int) -> int:
+    """Offset just past the last complete record of the data section (the DataEnd record,
+    if the file has one, and anything after it, are left out)."""
+    size = os.fstat(fd).st_size
+    if size < len(_MAGIC) or os.pread(fd, len(_MAGIC), 0) != _MAGIC:
+        raise DataError("not an MCAP file (bad magic)")
+    pos = len(_MAGIC)
+    while pos + 9 <= size:
+        opcode, length = struct.unpack("<BQ", os.pread(fd, 9, pos))
+        if opcode == Opcode.DATA_END or pos + 9 + length > size:
+            break
+        pos += 9 + length
+    if pos == len(_MAGIC):
+        raise DataError("no complete record (not even the header)")
+    return pos
+
+
+def _record_bytes(*records) -> bytes:
+    b = RecordBuilder()
+    for r in records:
+        r.write(b)
+    return b.end()
+
+
+def _write_at(fd: int, data: bytes, pos: int) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.pwrite(fd, view, pos)
+        view, pos = view[n:], pos + n
+
+
+def close_in_place(path: Path, detail: dict[str, str]) -> int:
+    """Make a partial MCAP readable where it lies, with next to no free space (a full disk):
+    cut it back to its last complete record, then append a metadata record
+    (``stribeck.recovery``, with ``detail``) if it fits, and the DataEnd and
+    Footer records and the closing magic (50 bytes; the cut freed at least that much unless
+    the last record ended exactly at the disk's end). The file then has no summary:
+    :func:`info` and the readers go through it once. Returns its size [bytes]. Raises
+    OSError when even that cannot be written (a read-only folder), DataError when nothing
+    in it is complete."""
+    tail = _record_bytes(DataEnd(data_section_crc=0), Footer(0, 0, 0)) + _MAGIC
+    meta = _record_bytes(Metadata(METADATA_RECOVERY, {**detail, "recovered": "true"}))
+    fd = os.open(path, os.O_RDWR)
+    try:
+        end = _records_end(fd)
+        os.ftruncate(fd, end)
+        try:
+            _write_at(fd, meta + tail, end)
+            end += len(meta)
+        except OSError:
+            os.ftruncate(fd, end)
+            _write_at(fd, tail, end)
+        os.fsync(fd)
+        return end + len(tail)
+    finally:
+        os.close(fd)
 
 
 def recover(partial: Path, out: Path) -> int:

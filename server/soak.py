@@ -1,0 +1,271 @@
+"""``stribeck soak [--minutes 60] [--seed 0]``: the server at real time for a long while, with
+what a lab day brings: 10 websocket clients that connect and drop at random, one panel
+browser (where chromium is installed), a capture armed every 10 s, a parameter change at
+50 Hz, a diagnosis job every 5 minutes. Per minute and in total: RSS, descriptors and
+threads of the server's process, the RSS of its children, its child processes (counted
+between diagnosis jobs), loop lateness p99 over every block, captures written and
+readable, samples lost."""
+
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+from websockets.sync.client import connect
+
+from server import procstat
+from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
+
+TARGETS = {"rss_growth": 0.05, "lateness_p99_ms": 2.0, "lateness_p99_with_diagnosis_ms": 5.0}
+CAPTURE_EVERY_S = 10.0
+DIAGNOSIS_EVERY_S = 300.0
+PARAMS_HZ = 50.0
+CLIENTS = 10
+
+
+def _proc(pid: int) -> dict:
+    """RSS [bytes], open descriptors other than sockets (the clients' come and go), sockets,
+    and threads of one process (zeros if it is gone)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+        rss = next(int(line.split()[1]) * 1024 for line in status.splitlines() if line.startswith("VmRSS:"))
+        threads = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("Threads:"))
+        links = []
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            try:
+                links.append(os.readlink(fd))
+            except OSError:  # closed meanwhile
+                continue
+    except (OSError, StopIteration):
+        return {"rss": 0, "fds": 0, "sockets": 0, "threads": 0}
+    sockets = sum(link.startswith("socket:") for link in links)
+    return {"rss": rss, "fds": len(links) - sockets, "sockets": sockets, "threads": threads}
+
+
+class _Clients(threading.Thread):
+    """Websocket clients that connect, watch for a random while and drop, at random."""
+
+    def __init__(self, url: str, rng: random.Random, stop: threading.Event) -> None:
+        super().__init__(daemon=True)
+        self.url, self.rng, self.stop, self.sessions, self.errors = url, rng, stop, 0, 0
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                with connect(self.url) as ws:
+                    self.sessions += 1
+                    until = time.monotonic() + self.rng.uniform(0.5, 20.0)
+                    while time.monotonic() < until and not self.stop.is_set():
+                        ws.recv(timeout=5)
+            except Exception:  # a refused or dropped connection is part of the soak
+                self.errors += 1
+            self.stop.wait(self.rng.uniform(0.1, 5.0))
+
+
+def _params(base: str, stop: threading.Event) -> None:
+    """A parameter change at PARAMS_HZ (the PID's kp, between two values)."""
+    i = 0
+    with httpx.Client(timeout=10) as http:
+        while not stop.is_set():
+            t0 = time.perf_counter()
+            i += 1
+            http.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": 0.01 + 1e-4 * (i % 50)}}})
+            stop.wait(max(0.0, 1.0 / PARAMS_HZ - (time.perf_counter() - t0)))
+
+
+def _browser(url: str, stop: threading.Event, ready: threading.Event) -> None:
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            tempfile.mkdtemp(prefix="stribeck-soak-browser-"), executable_path=CHROMIUM, args=CHROMIUM_ARGS
+        )
+        page = ctx.new_page()
+        page.goto(url)
+        page.get_by_text("simulated robot drive with friction").wait_for(timeout=120_000)
+        ready.set()
+        while not stop.wait(1.0):
+            pass
+        ctx.close()
+
+
+def _diagnosable(folder: Path) -> str:
+    """A stand-in recording with an effect, in the recordings folder, for the diagnosis jobs."""
+    from core.recording.csv_io import write_csv
+    from core.recording.record import record
+    from core.standin import Standin, make_effect
+
+    tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_csv(tr, folder / "soak-cogging.csv", tr.meta)
+    return "soak-cogging.csv"
+
+
+def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=print) -> dict:
+    from core.errors import DataError
+    from core.recording.mcap_io import read_recording
+
+    rng = random.Random(seed)
+    folder = Path(tempfile.mkdtemp(prefix="stribeck-soak-"))
+    diag = _diagnosable(folder / "recordings")
+    use_browser = browser and Path(CHROMIUM).exists()
+    stop = threading.Event()
+    with serve_process(panel=use_browser, folder=folder) as srv:
+        base = srv.base
+        httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
+        ws_url = base.replace("http", "ws") + "/ws"
+        workers = [_Clients(ws_url, random.Random(rng.random()), stop) for _ in range(CLIENTS)]
+        workers.append(threading.Thread(target=_params, args=(base, stop), daemon=True))
+        ready = threading.Event()
+        if use_browser:
+            workers.append(threading.Thread(target=_browser, args=(srv.panel, stop, ready), daemon=True))
+        for w in workers:
+            w.start()
+        if use_browser:
+            ready.wait(180)
+        minutes_out: list[dict] = []
+        checked: set[str] = set()
+        unreadable: list[str] = []
+        captures = lost = 0
+        t_start = time.monotonic()
+        next_capture = next_diag = t_start
+        blocks0 = httpx.get(f"{base}/api/state").json()["blocks"]
+        jobs: list[int] = []
+        for minute in range(1, int(np.ceil(minutes)) + 1):
+            end = t_start + 60.0 * min(minute, minutes)
+            diag_in_minute = False
+            while (now := time.monotonic()) < end:
+                if now >= next_capture:
+                    httpx.post(
+                        f"{base}/api/captures",
+                        json={"signals": ["omega", "omega_ref", "u", "x"], "length_s": 2.0, "label": "soak"},
+                    ).raise_for_status()
+                    next_capture += CAPTURE_EVERY_S
+                if now >= next_diag:
+                    jobs.append(httpx.post(f"{base}/api/diagnoses", json={"recording": diag}).json()["id"])
+                    next_diag += DIAGNOSIS_EVERY_S
+                    diag_in_minute = True
+                running = any(
+                    httpx.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:]
+                )
+                diag_in_minute = diag_in_minute or running
+                time.sleep(0.5)
+            st = httpx.get(f"{base}/api/state").json()
+            lat = httpx.get(f"{base}/api/loop/lateness", params={"blocks": st["blocks"] - blocks0}).json()
+            blocks0 = st["blocks"]
+            for c in st["captures"]:
+                if c["state"] in ("done", "failed", "cancelled") and c["id"] not in checked:
+                    checked.add(c["id"])
+                    captures += 1
+                    lost += c["samples_lost"]
+                    for name in c["recordings"]:
+                        try:
+                            read_recording(folder / "recordings" / name)
+                        except DataError:
+                            unreadable.append(name)
+                        (folder / "recordings" / name).unlink(missing_ok=True)  # keep the folder small
+            pids = procstat.tree(srv.proc.pid)
+            children = [p for p in pids if p != srv.proc.pid]
+            server = _proc(srv.proc.pid)
+            busy = any(
+                httpx.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:]
+            )
+            row = {
+                "minute": minute,
+                "rss_mb": server["rss"] / 2**20,
+                "fds": server["fds"],
+                "sockets": server["sockets"],
+                "threads": server["threads"],
+                "children_rss_mb": sum(_proc(p)["rss"] for p in children) / 2**20,
+                "children": None if busy else len(children),
+                "lateness_p99_ms": lat.get("p99_ms"),
+                "lateness_max_ms": lat.get("max_ms"),
+                "diagnosis": diag_in_minute,
+                "captures": captures,
+                "unreadable": len(unreadable),
+                "samples_lost": lost,
+                "writer_restarts": st["writer_restarts"],
+            }
+            minutes_out.append(row)
+            progress(_row(row))
+        stop.set()
+        for w in workers:
+            w.join(15)
+        sessions = sum(w.sessions for w in workers if isinstance(w, _Clients))
+    return _summary(minutes_out, sessions, unreadable, use_browser, minutes, seed)
+
+
+def _row(r: dict) -> str:
+    kids = "busy" if r["children"] is None else str(r["children"])
+    return (
+        f"minute {r['minute']:3d}: RSS {r['rss_mb']:.1f} MB, {r['fds']} fds (+{r['sockets']} sockets), "
+        f"{r['threads']} threads, children "
+        f"{kids} ({r['children_rss_mb']:.0f} MB); lateness p99 {r['lateness_p99_ms']:.2f} ms (max "
+        f"{r['lateness_max_ms']:.1f}){' with a diagnosis' if r['diagnosis'] else ''}; captures {r['captures']}, "
+        f"unreadable {r['unreadable']}, samples lost {r['samples_lost']}"
+    )
+
+
+def _summary(rows: list[dict], sessions: int, unreadable: list[str], browser: bool, minutes: float, seed: int):
+    first = rows[0]
+    later = rows[1:] or rows
+    rss_growth = (max(r["rss_mb"] for r in later) - first["rss_mb"]) / first["rss_mb"]
+    kids = [r["children"] for r in rows if r["children"] is not None]
+    quiet = [r["lateness_p99_ms"] for r in rows if not r["diagnosis"]]
+    busy = [r["lateness_p99_ms"] for r in rows if r["diagnosis"]]
+    out = {
+        "minutes": minutes,
+        "seed": seed,
+        "browser": browser,
+        "client_sessions": sessions,
+        "per_minute": rows,
+        "rss_growth_after_first_minute": rss_growth,
+        "fds_first_last": (first["fds"], rows[-1]["fds"]),
+        "threads_first_last": (first["threads"], rows[-1]["threads"]),
+        "children_min_max": (min(kids), max(kids)) if kids else None,
+        "lateness_p99_worst_quiet_ms": max(quiet) if quiet else None,
+        "lateness_p99_worst_with_diagnosis_ms": max(busy) if busy else None,
+        "captures": rows[-1]["captures"],
+        "unreadable": unreadable,
+        "samples_lost": rows[-1]["samples_lost"],
+        "targets": TARGETS,
+    }
+    out["meets_targets"] = bool(
+        rss_growth < TARGETS["rss_growth"]
+        and max(r["fds"] for r in later) <= first["fds"]
+        and max(r["threads"] for r in later) <= first["threads"]
+        and (not kids or max(kids) <= kids[0])
+        and (not quiet or max(quiet) < TARGETS["lateness_p99_ms"])
+        and (not busy or max(busy) < TARGETS["lateness_p99_with_diagnosis_ms"])
+        and not unreadable
+        and out["samples_lost"] == 0
+    )
+    return out
+
+
+def format_soak(d: dict) -> str:
+    kids = d["children_min_max"]
+    return (
+        f"soak, {d['minutes']:g} min (seed {d['seed']}), {CLIENTS} websocket clients dropping at random "
+        f"({d['client_sessions']} sessions), {'one browser' if d['browser'] else 'no browser'}, a capture every "
+        f"{CAPTURE_EVERY_S:g} s, params at {PARAMS_HZ:g} Hz, a diagnosis every {DIAGNOSIS_EVERY_S / 60:g} min:\n"
+        f"  RSS growth after the first minute {100 * d['rss_growth_after_first_minute']:.1f} % (target < 5 %); "
+        f"descriptors other than sockets {d['fds_first_last'][0]} -> {d['fds_first_last'][1]}, "
+        f"threads {d['threads_first_last'][0]} -> "
+        f"{d['threads_first_last'][1]}, child processes between jobs {kids[0] if kids else '-'}.."
+        f"{kids[1] if kids else '-'}\n"
+        f"  lateness p99, worst minute: {_ms(d['lateness_p99_worst_quiet_ms'])} without a diagnosis (target < 2), "
+        f"{_ms(d['lateness_p99_worst_with_diagnosis_ms'])} with one (target < 5)\n"
+        f"  captures {d['captures']}, unreadable {len(d['unreadable'])}, samples lost {d['samples_lost']}; "
+        f"targets met: {d['meets_targets']}"
+    )
+
+
+def _ms(v) -> str:
+    return "-" if v is None else f"{v:.2f} ms"

@@ -1,0 +1,90 @@
+"""A clean stop of ``stribeck serve``, by SIGTERM (a service manager) or SIGINT to its group
+(Ctrl-C), after a trip and after a failed writer, with a capture open: it exits 0, leaks no
+semaphore, leaves no process behind, and leaves no ``.part`` the next start does not recover."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from serverutil import wait_state
+
+from server import procstat
+from server.subprocess_server import free_port
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _serve(folder: Path, log: Path) -> tuple[subprocess.Popen, str]:
+    port = free_port()
+    cmd = [sys.executable, "-m", "core.cli", "serve", "--no-panel", "--port", str(port)]
+    cmd += ["--recordings", str(folder / "recordings"), "--paramsets", str(folder / "paramsets")]
+    with log.open("w") as err:  # the child keeps its own copy of the descriptor
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+    base = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            httpx.get(f"{base}/api/state", timeout=1).raise_for_status()
+            return proc, base
+        except httpx.HTTPError:
+            assert proc.poll() is None, log.read_text()
+            assert time.monotonic() < deadline, "the server did not start"
+            time.sleep(0.2)
+
+
+@pytest.mark.parametrize("how", ["sigterm-after-a-trip", "sigint-after-a-failed-writer"])
+def test_a_stop_is_clean(tmp_path, how):
+    log = tmp_path / "stderr.txt"
+    proc, base = _serve(tmp_path, log)
+    try:
+        if how.startswith("sigterm"):
+            httpx.patch(f"{base}/api/params", json={"limits": {"overspeed_rps": 5.0}}).raise_for_status()
+            httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
+            wait_state(base, lambda s: s["trip"] is not None, timeout_s=60)
+        else:
+            httpx.post(f"{base}/api/captures", json={"signals": ["omega"], "length_s": 30}).raise_for_status()
+            st = wait_state(base, lambda s: s["captures"][0]["state"] == "writing")
+            os.kill(st["writer_pid"], signal.SIGKILL)
+            wait_state(base, lambda s: s["captures"][0]["state"] == "failed" and s["writer_restarts"] == 1)
+        r = httpx.post(f"{base}/api/captures", json={"signals": ["omega", "u"], "length_s": 60, "label": "open"})
+        r.raise_for_status()
+        wait_state(base, lambda s: s["captures"][-1]["state"] == "writing", timeout_s=30)
+        pids = procstat.tree(proc.pid)
+        assert len(pids) >= 3, pids  # the server, its loop process, the capture writer
+        time.sleep(0.5)
+        if how.startswith("sigterm"):
+            proc.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        rc = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = log.read_text()
+    assert rc == 0, err
+    assert "leaked" not in err and "resource_tracker" not in err, err
+    deadline = time.monotonic() + 5
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in pids if _alive(p)], "processes left behind"
+    rec = tmp_path / "recordings"
+    assert not list(rec.glob("*.part")), "the open capture was closed readable at the stop"
+    from core.recording.mcap_io import read_recording
+
+    for path in rec.glob("*.mcap"):
+        read_recording(path)
