@@ -24,6 +24,8 @@ MAX_WAITING = 4
 """jobs that may wait while one runs"""
 KEEP_DONE = 16
 """finished jobs kept (the oldest are dropped, with their reports)"""
+KEEP_SERIES = 2
+"""finished jobs whose signals (for the panel's plots, megabytes each) are kept in memory"""
 
 
 class QueueFullError(StribeckError):
@@ -203,6 +205,9 @@ class Diagnoses:
             state, error = ("cancelled", "cancelled") if job.cancel.is_set() else ("failed", str(exc))
         with self._lock:
             job.state, job.result, job.series, job.error = state, result, series, error
+            with_series = sorted(i for i, j in self._jobs.items() if j.series is not None)
+            for i in with_series[:-KEEP_SERIES]:
+                self._jobs[i].series = None
             job.finished_wall = time.time()
             if state == "done":
                 job.progress, job.step, job.report_dir = 1.0, "done", report

@@ -1,9 +1,10 @@
 """The loop in a process of its own, as dSPACE ran it on its board and COCKPIT on the host.
 
 In one process the loop thread shares the interpreter lock with uvicorn, viser and the panel's
-sync thread; with the panel open in three browsers a profile put most of the loop's lateness in
-waiting for that lock. Here a child process (spawned) runs the same :class:`LoopThread`, and
-the server sees it through the same two doors as before:
+sync thread (with three browsers and the loop in the real-time class, that lock alone still
+made p99 1.1 ms and max 4.8 ms; here 0.24 and 3.6: see the README's server section). Here a
+child process (spawned) runs the same :class:`LoopThread`, and the server sees it through the
+same two doors as before:
 
 - :meth:`LoopProcess.submit` puts a validated command on a pipe to the child and returns a
   future, resolved when the child's answer comes back;
