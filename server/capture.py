@@ -463,11 +463,19 @@ def salvage(f: _File, exc: BaseException) -> dict:
     why = cause(exc, f.final.parent)
     out: dict = {"reason": why, "recording": None, "kept_samples": 0, "kept_s": 0.0, "left": None}
     try:
+        complete = False
         if not f.part.exists() and f.w.fd >= 0:  # the folder was removed: make it again
+            try:  # the open file still takes writes: finish it there, whole, then copy it out
+                f.w.mark_partial({"reason": why, "from": f.part.name})
+                f.w.finish(close=False)
+                complete = True
+            except Exception:
+                complete = False
             _copy_open_file(f.w.fd, f.part)
             out["folder_made_again"] = True
         f.w.abandon()
-        close_in_place(f.part, {"reason": why, "from": f.part.name})
+        if not complete:
+            close_in_place(f.part, {"reason": why, "from": f.part.name})
         os.replace(f.part, f.final)
         i = recording_info(f.final)
         out.update(recording=f.final.name, kept_samples=i["samples"], kept_s=i["duration_s"])

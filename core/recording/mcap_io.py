@@ -191,6 +191,10 @@ class TraceWriter:
         through it after the folder was removed"""
         return self._f.fd
 
+    def mark_partial(self, detail: dict[str, str]) -> None:
+        """Say in the file that it was cut short (``stribeck.recovery``, as a recovered file)."""
+        self._w.add_metadata(METADATA_RECOVERY, {**detail, "recovered": "true"})
+
     def abandon(self) -> None:
         """Close the file without finishing it (after a write error: see :func:`close_in_place`)."""
         self._f.close()
