@@ -74,14 +74,10 @@ def _lower_autogroups(user_data_dirs: list[str]) -> int:
     group: the `nice -n 19` launcher alone lowers nothing against the server. Returns how
     many of the browsers' processes were lowered (root may write /proc/PID/autogroup)."""
     done = 0
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
+    for pid in _browser_pids(user_data_dirs):
         try:
-            cmd = (proc / "cmdline").read_bytes().decode(errors="replace")
-            if any(d in cmd for d in user_data_dirs):
-                (proc / "autogroup").write_text("19")
-                done += 1
+            Path(f"/proc/{pid}/autogroup").write_text("19")
+            done += 1
         except OSError:
             continue
     return done
