@@ -73,12 +73,16 @@ def test_network_tab_draws_the_curve_and_reads_small_weights(browser, served):
 
 def test_identify_and_train_say_where_they_are_and_what_follows(browser, served):
     base, url, _ = served
-    httpx.patch(f"{base}/api/params", json={"speed": "max"}).raise_for_status()
+    # x10 while the percentage is looked for (27 s of wall time; at max speed the whole
+    # identification takes about a second, shorter than a loaded page may take to show it)
+    httpx.patch(f"{base}/api/params", json={"speed": "10"}).raise_for_status()
     page = open_page(browser, url)
     ident = page.locator("[data-display='ident']")
     assert "not run" in ident.inner_text(timeout=T)
     page.get_by_role("button", name="Identify").click()
     until(lambda: "% of 270 s simulated" in ident.inner_text(), what="the identification's percentage")
+    assert "at x10" in ident.inner_text()
+    httpx.patch(f"{base}/api/params", json={"speed": "max"}).raise_for_status()
     until(lambda: ident.inner_text() == "done: 136 velocity-current pairs (Train uses them)", 120, "its result")
     page.get_by_role("button", name="Train", exact=True).click()
     training = page.locator("[data-display='training']")
