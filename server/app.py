@@ -32,6 +32,7 @@ from core.errors import DataError, StribeckError
 from core.recording.mcap_io import info as recording_info
 from core.recording.store import DIAGNOSABLE_NAME, UPLOAD_MAX_BYTES, NotFoundError, Store
 from server import commands as cm
+from server import procstat
 from server.capture import recover_partials
 from server.diagnoses import Diagnoses, QueueFullError
 from server.frames import FRAME_SIGNALS, EnvelopeCache, frame_signals
@@ -120,6 +121,15 @@ class BodyLimit:
         return await self.app(scope, limited, send)
 
 
+TRIM_EVERY_S = 30.0
+"""how often the server hands its heap's free pages back to the kernel [s]"""
+
+
+async def _trim_heap_every(period_s: float) -> None:
+    while await asyncio.sleep(period_s, True):
+        await asyncio.to_thread(procstat.trim_heap)
+
+
 def create_app(cfg: ServeConfig) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -141,9 +151,12 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         app.state.diagnoses = Diagnoses()
         if cfg.panel_port is not None and cfg.panel is not None:
             app.state.panel = cfg.panel(lt, hub, cfg, app.state.diagnoses)
+        procstat.freeze_heap()  # the server's own full collections would delay frames and pages
+        trimmer = asyncio.create_task(_trim_heap_every(TRIM_EVERY_S))
         try:
             yield
         finally:
+            trimmer.cancel()
             if app.state.panel is not None:
                 app.state.panel.stop()
             app.state.diagnoses.shutdown()

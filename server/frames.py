@@ -49,7 +49,7 @@ class EnvelopeCache:
     """Per-block envelopes, and the serialised state and signals of recent frames: clients
     that ask for the same blocks (they usually do) share one serialisation."""
 
-    def __init__(self, size: int = 8192) -> None:
+    def __init__(self, size: int = 512) -> None:
         self._cache: OrderedDict[int, dict] = OrderedDict()
         self._size = size
         self._json: OrderedDict[tuple, bytes] = OrderedDict()
@@ -59,7 +59,7 @@ class EnvelopeCache:
         if out is None:
             out = orjson.dumps(make(), option=orjson.OPT_SERIALIZE_NUMPY)
             self._json[key] = out
-            if len(self._json) > 256:
+            if len(self._json) > 32:
                 self._json.popitem(last=False)
         return out
 

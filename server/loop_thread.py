@@ -13,6 +13,7 @@ an exception into a safe stop with the reason in the state.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import gc
 import logging
 import queue
 import threading
@@ -39,7 +40,7 @@ from server.capture import CaptureEngine
 from server.hub import Hub
 from server.live import LiveSettings, apply_patch, settings_doc
 from server.paramsets import flatten
-from server.procstat import RT_PRIORITY, name_thread, set_realtime
+from server.procstat import RT_PRIORITY, freeze_heap, name_thread, set_realtime
 
 log = logging.getLogger("stribeck.loop")
 
@@ -158,6 +159,8 @@ class LoopThread(threading.Thread):
     # --- the loop ------------------------------------------------------------------------
     def run(self) -> None:
         name_thread("stribeck-loop")
+        freeze_heap()
+        frozen = False
         cpu0 = time.thread_time()
         while not self._stop_event.is_set():
             start = time.perf_counter()
@@ -191,6 +194,9 @@ class LoopThread(threading.Thread):
                 fut.set_result(applied)
             if done:
                 self.hub.notify_command()
+            if not frozen:  # what the first block loaded (the compiled loop) joins the rest
+                gc.freeze()
+                frozen = True
             self._pace(start)
         self._drain_commands()
 

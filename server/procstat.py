@@ -5,6 +5,7 @@ loop's thread waiting for a CPU)."""
 
 from __future__ import annotations
 
+import gc
 import os
 from pathlib import Path
 
@@ -87,3 +88,38 @@ def set_realtime(priority: int | None) -> str:
     except (OSError, AttributeError) as exc:
         return f"normal (real-time refused: {exc.strerror if isinstance(exc, OSError) else exc})"
     return f"real-time (SCHED_FIFO {priority})" if priority is not None else "normal"
+
+
+def _malloc_trim():
+    """glibc's ``malloc_trim``, or None where the C library has none (musl, macOS)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
+_TRIM = _malloc_trim()
+
+
+def trim_heap() -> bool:
+    """Hand the heap's free pages back to the kernel (glibc's ``malloc_trim(0)``); False where
+    the C library cannot. The server's websocket churn frees megabytes a minute that glibc's
+    arenas keep mapped: without this the process's RSS creeps up although nothing leaks (the
+    interpreter's traced allocations stay flat; see the README's soak)."""
+    if _TRIM is None:
+        return False
+    _TRIM(0)
+    return True
+
+
+def freeze_heap() -> None:
+    """Collect once, then move every object alive now out of the cyclic collector's reach
+    (``gc.freeze``). What a process imports (torch, numba, pydantic, viser: 200 000 objects)
+    is alive for good, yet each full collection walked it all: 60-200 ms, taken by whichever
+    thread happened to allocate, the loop's included. The rare 20-93 ms late blocks of
+    bench-server were these; frozen, a full collection walks only what was made since."""
+    gc.collect()
+    gc.freeze()
