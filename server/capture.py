@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import DataError
+from core.proc import die_with_parent
 from core.recording.mcap_io import TraceWriter, close_in_place, recover
 from core.recording.mcap_io import info as recording_info
 from core.recording.names import PARTIAL_SUFFIX
@@ -412,15 +413,6 @@ class WriterProcess:
             q.cancel_join_thread()
 
 
-def _die_with_parent() -> None:
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except OSError:  # not Linux: the writer then outlives a killed server until its queue breaks
-        pass
-
-
 def cause(exc: BaseException, folder: Path) -> str:
     """A write error as a user reads it."""
     where = f"{folder.name}/"
@@ -494,7 +486,7 @@ def salvage(f: _File, exc: BaseException) -> dict:
 def writer_main(data, control, results) -> None:
     """The writer process: owns the open files; takes items off ``data`` in order. Every
     capture it opens ends in exactly one result: ``done`` or ``failed`` (what was kept)."""
-    _die_with_parent()
+    die_with_parent()
     for sig in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C or a stop of the group: the server stops us
         signal.signal(sig, signal.SIG_IGN)
     files: dict[int, _File] = {}

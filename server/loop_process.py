@@ -34,6 +34,7 @@ from collections import deque
 from pathlib import Path
 
 from core.params import NOMINAL_RIG
+from core.proc import die_with_parent
 from core.trace import Trace
 from server.hub import Hub
 from server.live import LiveSettings
@@ -141,9 +142,7 @@ def _merged(hub: _ChildHub, blocks: list[Trace], state: dict, new_state: bool):
 
 def loop_main(commands, out, settings: LiveSettings, recordings: Path, parent_pid: int) -> None:
     """The child process: a LoopThread, a command reader (this thread) and a sender thread."""
-    from server.capture import _die_with_parent
-
-    _die_with_parent()
+    die_with_parent()
     name_thread("stribeck-cmds")
     for sig in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C or a stop of the group: the server stops us,
         signal.signal(sig, signal.SIG_IGN)  # after its last answers (and we die with it regardless)

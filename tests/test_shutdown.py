@@ -88,3 +88,34 @@ def test_a_stop_is_clean(tmp_path, how):
 
     for path in rec.glob("*.mcap"):
         read_recording(path)
+
+
+def test_a_killed_server_takes_its_helpers_with_it(tmp_path):
+    """SIGKILL leaves the server no time to stop anything: the loop process, the capture writer
+    and a running diagnosis's worker end by PR_SET_PDEATHSIG, not by the server's care."""
+    from core.recording.csv_io import write_csv
+    from core.recording.record import record
+    from core.standin import Standin, make_effect
+
+    (tmp_path / "recordings").mkdir()
+    tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
+    write_csv(tr, tmp_path / "recordings" / "cogging.csv", tr.meta)
+    proc, base = _serve(tmp_path, tmp_path / "stderr.txt")
+    try:
+        job = httpx.post(f"{base}/api/diagnoses", json={"recording": "cogging.csv"}).json()
+        deadline = time.monotonic() + 60
+        while (j := httpx.get(f"{base}/api/diagnoses/{job['id']}").json())["worker_pid"] is None:
+            assert time.monotonic() < deadline, "the job never started its worker"
+            time.sleep(0.05)
+        pids = procstat.tree(proc.pid)
+        assert j["worker_pid"] in pids and len(pids) >= 4, pids  # server, loop, writer, diagnosis
+        proc.kill()
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = {p: Path(f"/proc/{p}/cmdline").read_bytes()[:200] for p in pids if _alive(p)}
+    assert not left, f"helpers outlived the killed server: {left}"

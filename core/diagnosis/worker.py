@@ -13,12 +13,14 @@ import queue
 from pathlib import Path
 
 from core.errors import DataError, StribeckError
+from core.proc import die_with_parent
 
 WORKER_NICE = 10
 """the diagnosis process's nice value: it yields the CPU to the loop and the web threads"""
 
 
 def _child(path: str, q, report_dir: str | None) -> None:
+    die_with_parent()  # a killed server (or CLI) takes its diagnosis with it
     with contextlib.suppress(OSError):
         os.nice(WORKER_NICE)
     try:
