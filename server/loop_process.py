@@ -39,7 +39,7 @@ from core.trace import Trace
 from server.hub import Hub
 from server.live import LiveSettings
 from server.loop_thread import CommandError, LoopThread
-from server.procstat import RT_PRIORITY_HELPERS, name_thread, set_realtime
+from server.procstat import RT_PRIORITY_HELPERS, freeze_after_full_collections, name_thread, set_realtime
 
 log = logging.getLogger("stribeck.loop")
 
@@ -148,6 +148,7 @@ def loop_main(commands, out, settings: LiveSettings, recordings: Path, parent_pi
         signal.signal(sig, signal.SIG_IGN)  # after its last answers (and we die with it regardless)
     sys.setswitchinterval(0.0005)
     hub = _ChildHub()
+    freeze_after_full_collections()
     lt = LoopThread(hub, settings, recordings=recordings)
     lt.capture.writer.ensure_started()  # before the class below: the writer runs as a normal process
     helpers = set_realtime(RT_PRIORITY_HELPERS)  # this thread and the sender; the loop raises itself when paced

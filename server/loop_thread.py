@@ -15,6 +15,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import gc
 import logging
+import os
 import queue
 import threading
 import time
@@ -60,6 +61,10 @@ LATENESS_WINDOW = 2000
 """blocks over which lateness percentiles are taken"""
 STALL_S = 0.25
 """a block this late [s] is a stall: an event, and the loop goes on from now without catching up"""
+LATE_BLOCK_S = 0.01
+"""a block later than this [s] (and not a stall) is an event ``late_block`` that says where its
+time went: computing (``cpu_ms``), runnable but waiting for a CPU (``cpu_wait_ms``, the
+thread's schedstat), or neither (``other_ms``: the interpreter lock, a page fault, I/O)"""
 LATENESS_EVERY_S = 0.2
 """the lateness percentiles in the state are this fresh [s]"""
 
@@ -162,8 +167,10 @@ class LoopThread(threading.Thread):
         freeze_heap()
         frozen = False
         cpu0 = time.thread_time()
+        self._sched = _SchedClock()
         while not self._stop_event.is_set():
             start = time.perf_counter()
+            self._block0 = (time.thread_time(), self._sched.run_delay_s())
             done: list = []
             try:
                 done = self._apply_commands()
@@ -199,6 +206,7 @@ class LoopThread(threading.Thread):
                 frozen = True
             self._pace(start)
         self._drain_commands()
+        self._sched.close()
 
     def _pace(self, start: float) -> None:
         speed = self.s.speed_factor
@@ -219,6 +227,8 @@ class LoopThread(threading.Thread):
         if deadline > now:
             self._stop_event.wait(deadline - now)
         late = time.perf_counter() - deadline
+        if LATE_BLOCK_S < late <= STALL_S and self.blocks > 1:
+            self._late_block(start, now, deadline, late)
         self._lateness.append(max(0.0, late))
         self.hub.record_lateness((max(0.0, late),))
         if late > STALL_S:  # fell far behind (stopped, swapped out): a new time base, no sprint
@@ -226,6 +236,21 @@ class LoopThread(threading.Thread):
             if self.blocks > 1:  # the first block loads the compiled loop: slow, not a stall
                 self._event("stall", length_s=round(late, 3))
                 log.warning("the loop stalled for %.3f s; it goes on at real time from now", late)
+
+    def _late_block(self, start: float, now: float, deadline: float, late: float) -> None:
+        cpu0, wait0 = self._block0
+        wall = time.perf_counter() - start
+        cpu = time.thread_time() - cpu0
+        wait = self._sched.run_delay_s() - wait0
+        slept = max(0.0, deadline - now)
+        self._event(
+            "late_block",
+            late_ms=round(late * 1e3, 2),
+            block_ms=round(wall * 1e3, 2),
+            cpu_ms=round(cpu * 1e3, 2),
+            cpu_wait_ms=round(wait * 1e3, 2),
+            other_ms=round(max(0.0, wall - slept - cpu - wait) * 1e3, 2),
+        )
 
     def _block_steps(self) -> int:
         """Steps per block: BLOCK_S of wall time when paced (x10 steps ten times as many per
@@ -604,3 +629,27 @@ class LoopThread(threading.Thread):
             "loop_scheduling": self.scheduling,
             **self.extra_state,
         }
+
+
+class _SchedClock:
+    """The calling thread's time runnable but waiting for a CPU [s] (Linux schedstat; 0 elsewhere),
+    read through a descriptor kept open: a read costs microseconds, on every block."""
+
+    def __init__(self) -> None:
+        try:
+            self._fd: int | None = os.open(f"/proc/self/task/{threading.get_native_id()}/schedstat", os.O_RDONLY)
+        except OSError:
+            self._fd = None
+
+    def run_delay_s(self) -> float:
+        if self._fd is None:
+            return 0.0
+        try:
+            return int(os.pread(self._fd, 64, 0).split()[1]) * 1e-9
+        except (OSError, IndexError, ValueError):
+            return 0.0
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None

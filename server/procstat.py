@@ -123,3 +123,18 @@ def freeze_heap() -> None:
     bench-server were these; frozen, a full collection walks only what was made since."""
     gc.collect()
     gc.freeze()
+
+
+def freeze_after_full_collections() -> None:
+    """After every full collection, freeze its survivors too (for the loop's process): a full
+    collection then walks only what was made since the last one. What the first blocks load
+    (numba's typing modules, 70 000 objects) made each full collection 20-40 ms again, taken
+    by the loop's own thread (``late_block`` events with ``other_ms`` of that size). The price:
+    an object that survives a full collection and later dies in a reference cycle is never
+    freed; the loop process makes its per-block objects and drops them long before."""
+
+    def frozen(phase: str, info: dict) -> None:
+        if phase == "stop" and info["generation"] == 2:
+            gc.freeze()
+
+    gc.callbacks.append(frozen)

@@ -89,7 +89,11 @@ def test_folder_removed_during_a_capture(tmp_path):
     with running_server(tmp_path) as (base, _):
         cid = arm(base, length_s=2.0, label="gone")
         wait_state(base, lambda s: s["captures"][0]["state"] == "writing")
-        time.sleep(0.5)
+        deadline = time.monotonic() + 10  # "writing" is the loop's word; the writer process opens the file
+        while not list(rec.glob("*.part")):  # a moment later (seconds, on a loaded machine)
+            assert time.monotonic() < deadline, "the writer never opened its file"
+            time.sleep(0.01)
+        time.sleep(0.3)
         shutil.rmtree(rec)
         c = ended(base, cid)
         assert c["state"] == "failed", c
