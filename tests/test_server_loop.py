@@ -190,3 +190,23 @@ def test_identification_gives_the_same_pairs_at_x10_and_max(tmp_path):
     assert pairs["max"]["omega_rps"] == pairs["10"]["omega_rps"]
     assert pairs["max"]["current_A"] == pairs["10"]["current_A"]
     assert len(pairs["max"]["omega_rps"]) == 136
+
+
+def test_a_block_kept_from_the_interpreter_lock_says_so(tmp_path):
+    """A thread of the loop's process that holds the interpreter lock in one long C call (here
+    ``sum`` over a range, which never lets go of it) keeps the loop from running: the block is
+    a ``late_block`` event whose time is neither computing nor waiting for a CPU."""
+    with running_server(tmp_path, loop="thread") as (base, _):
+        httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
+        time.sleep(0.5)
+        held = []
+        for _ in range(10):  # each hold some 20-100 ms: late, but short of a stall (0.25 s)
+            t0 = time.perf_counter()
+            sum(range(3_000_000))
+            held.append((time.perf_counter() - t0) * 1e3)
+            time.sleep(0.1)
+        late = wait_state(base, lambda s: [e for e in s["events"] if e["kind"] == "late_block"])
+    late = [e for e in late["events"] if e["kind"] == "late_block"]
+    worst = max(late, key=lambda e: e["other_ms"])
+    assert worst["other_ms"] > 10 and worst["other_ms"] > 0.5 * worst["late_ms"], (worst, held)
+    assert worst["cpu_ms"] < 0.5 * worst["other_ms"], (worst, held)
