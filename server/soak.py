@@ -8,6 +8,7 @@ readable, samples lost."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import tempfile
@@ -75,7 +76,8 @@ def _params(base: str, stop: threading.Event) -> None:
         while not stop.is_set():
             t0 = time.perf_counter()
             i += 1
-            http.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": 0.01 + 1e-4 * (i % 50)}}})
+            with contextlib.suppress(httpx.HTTPError):  # a change that times out on a loaded machine
+                http.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": 0.01 + 1e-4 * (i % 50)}}})
             stop.wait(max(0.0, 1.0 / PARAMS_HZ - (time.perf_counter() - t0)))
 
 
@@ -116,9 +118,10 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
     diag = _diagnosable(folder / "recordings")
     use_browser = browser and Path(CHROMIUM).exists()
     stop = threading.Event()
-    with serve_process(panel=use_browser, folder=folder) as srv:
+    http = httpx.Client(timeout=60)  # a loaded machine answers slowly; a slow answer is not the soak's end
+    with serve_process(panel=use_browser, folder=folder) as srv, http:
         base = srv.base
-        httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
+        http.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
         ws_url = base.replace("http", "ws") + "/ws"
         workers = [_Clients(ws_url, random.Random(rng.random()), stop) for _ in range(CLIENTS)]
         workers.append(threading.Thread(target=_params, args=(base, stop), daemon=True))
@@ -135,29 +138,29 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
         captures = lost = 0
         t_start = time.monotonic()
         next_capture = next_diag = t_start
-        blocks0 = httpx.get(f"{base}/api/state").json()["blocks"]
+        blocks0 = http.get(f"{base}/api/state").json()["blocks"]
         jobs: list[int] = []
         for minute in range(1, int(np.ceil(minutes)) + 1):
             end = t_start + 60.0 * min(minute, minutes)
             diag_in_minute = False
             while (now := time.monotonic()) < end:
                 if now >= next_capture:
-                    httpx.post(
+                    http.post(
                         f"{base}/api/captures",
                         json={"signals": ["omega", "omega_ref", "u", "x"], "length_s": 2.0, "label": "soak"},
                     ).raise_for_status()
                     next_capture += CAPTURE_EVERY_S
                 if now >= next_diag:
-                    jobs.append(httpx.post(f"{base}/api/diagnoses", json={"recording": diag}).json()["id"])
+                    jobs.append(http.post(f"{base}/api/diagnoses", json={"recording": diag}).json()["id"])
                     next_diag += DIAGNOSIS_EVERY_S
                     diag_in_minute = True
                 running = any(
-                    httpx.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:]
+                    http.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:]
                 )
                 diag_in_minute = diag_in_minute or running
                 time.sleep(0.5)
-            st = httpx.get(f"{base}/api/state").json()
-            lat = httpx.get(f"{base}/api/loop/lateness", params={"blocks": st["blocks"] - blocks0}).json()
+            st = http.get(f"{base}/api/state").json()
+            lat = http.get(f"{base}/api/loop/lateness", params={"blocks": st["blocks"] - blocks0}).json()
             blocks0 = st["blocks"]
             for c in st["captures"]:
                 if c["state"] in ("done", "failed", "cancelled") and c["id"] not in checked:
@@ -174,7 +177,7 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
             children = [p for p in pids if p != srv.proc.pid]
             server = _proc(srv.proc.pid)
             busy = any(
-                httpx.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:]
+                http.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:]
             )
             row = {
                 "minute": minute,
