@@ -324,8 +324,54 @@ def _progress(show: bool):
 def cmd_gap_benchmark(args) -> None:
     from core.diagnosis.benchmark import format_benchmark, gap_benchmark
 
+    if args.scheduler or args.workers:
+        from core.sweep.gap import gap_benchmark_dask
+
+        d = gap_benchmark_dask(
+            seed=args.seed, cases=args.cases, scheduler=args.scheduler, workers=args.workers, progress=not args.json
+        )
+        _emit(args, d, format_benchmark(d) + f"\nengine: {d['engine']['scheduler']}, {d['engine']['workers']} workers")
+        return
     d = gap_benchmark(seed=args.seed, cases=args.cases, progress=not args.json)
     _emit(args, d, format_benchmark(d))
+
+
+def cmd_sweep(args) -> None:
+    from core.sweep.spec import example_text, load_spec
+
+    if args.example:
+        if args.spec:
+            raise StribeckError("give a SPEC.toml or --example NAME, not both")
+        text = example_text(args.example)
+        _emit(args, {"example": args.example, "spec": text}, text.rstrip("\n"))
+        return
+    if not args.spec:
+        raise StribeckError("give a SPEC.toml (or --example NAME to print an example spec)")
+    from core.sweep.engine import run_sweep
+    from core.sweep.report import dataset_summary, format_sweep
+
+    spec = load_spec(args.spec)
+    out = args.out or f"{spec.name}.parquet"
+    d = run_sweep(
+        spec, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume, progress=not args.json,
+        batch_points=args.batch,
+    )  # fmt: skip
+    d["dataset"] = dataset_summary(spec, out)
+    _emit(args, d, format_sweep(d))
+
+
+def cmd_sweep_plot(args) -> None:
+    from core.sweep.plot import sweep_plot
+
+    d = sweep_plot(args.dataset, args.x, args.y, args.value, args.out)
+    _emit(args, d, f"wrote {d['out']}: {d['value']} from {d['rows']} rows")
+
+
+def cmd_bench_sweep(args) -> None:
+    from core.sweep.bench import bench_sweep, format_bench_sweep
+
+    d = bench_sweep(points=args.points, progress=not args.json)
+    _emit(args, d, format_bench_sweep(d))
 
 
 def cmd_serve(args) -> None:
@@ -409,6 +455,26 @@ def build_parser() -> argparse.ArgumentParser:
     s = add("gap-benchmark", cmd_gap_benchmark, "the diagnosis on stand-in recordings whose effect it is not told")
     s.add_argument("--seed", type=int, default=1, help="seed of the cases (the thresholds were set on seed 1000)")
     s.add_argument("--cases", type=int, default=2, help="draws of each effect (and null cases)")
+    s.add_argument("--scheduler", metavar="tcp://HOST:8786", help="run the cases on this Dask cluster")
+    s.add_argument("--workers", type=_positive_int, help="run the cases on a local Dask cluster of N worker processes")
+    s = add("sweep", cmd_sweep, "run a grid or random design of track / diagnose tasks on Dask into a Parquet dataset")
+    s.add_argument("spec", nargs="?", help="the sweep spec (TOML); see --example")
+    s.add_argument("--example", metavar="NAME", help="print an example spec (kv-payload)")
+    s.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster (default: a local one)")
+    s.add_argument(
+        "--workers", type=int, help="worker processes of the local cluster (default: one per core; 0: in this process)"
+    )
+    s.add_argument("--out", metavar="DIR.parquet", help="the results dataset, a folder (default: NAME.parquet)")
+    s.add_argument("--resume", action="store_true", help="run only the points not yet in --out")
+    s.add_argument("--batch", type=_positive_int, help="points per task (default: about 1 s of work each)")
+    s = add("sweep-plot", cmd_sweep_plot, "heat map and line plot of a sweep's results")
+    s.add_argument("dataset", help="a results dataset written by `stribeck sweep`")
+    s.add_argument("--x", required=True, help="parameter column on the x axis (e.g. gains.nfl.kv)")
+    s.add_argument("--y", help="parameter column on the y axis of the heat map, one line each in the line plot")
+    s.add_argument("--value", default="mean_rms_rps", help="result column to show (default mean_rms_rps)")
+    s.add_argument("--out", default="sweep.png", help="the PNG to write")
+    s = add("bench-sweep", cmd_bench_sweep, "sweep throughput with 1 and 2 workers, engine overhead, batched rigs")
+    s.add_argument("--points", type=_positive_int, default=160, help="track points per measured run")
     s = add("serve", cmd_serve, "run the rig in real time behind the REST/websocket API (and the panel)")
     s.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     s.add_argument("--port", type=int, default=8000, help="API port")

@@ -85,6 +85,9 @@ def test_null_recording_has_no_effect(null_probe):
     doc = diagnose(null_probe, closed_loop=False)
     assert doc["top_effect"] is None and doc["found"] == []
     assert doc["gap"]["unexplained"] == 1.0
+    # nothing outside the catalogue either, and the refit is plausible (issue 16)
+    assert doc["outside_catalogue"] is False and not doc["plausibility"]["implausible"]
+    assert doc["verdict"]["text"].startswith("no gap beyond the noise floor")
 
 
 def test_cogging_is_found_named_and_closed(cogging_probe):
@@ -93,6 +96,7 @@ def test_cogging_is_found_named_and_closed(cogging_probe):
     top = doc["effects"][0]
     assert top["params"]["per_rev"] == 11 and top["params"]["amplitude_A"] == pytest.approx(0.018, rel=0.1)
     assert top["heldout_shrink"] > 0.8 and doc["gap"]["unexplained"] < 0.2
+    assert doc["verdict"]["text"].startswith("explained by cogging (") and doc["outside_catalogue"] is False
     assert any("11 per motor rev" in x["where"] for x in doc["locations"])
     assert doc["closed_loop"]["nrmse_after"] < doc["closed_loop"]["nrmse_before"]
     g = doc["gap"]

@@ -83,6 +83,8 @@ def summary_html(doc: dict) -> str:
     head = f"top effect: {html.escape(top)}" + (
         f" - found: {html.escape(', '.join(doc['found']))}" if doc.get("found") else ""
     )
+    if (doc.get("verdict") or {}).get("text"):  # the verdict first
+        head = html.escape(doc["verdict"]["text"]) + "<br>" + head
     return f"<p><b>{head}</b></p>" + table_html(("gap: " + g.get("metric", ""), "value"), rows, numeric=(1,)) + note
 
 

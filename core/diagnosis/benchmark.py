@@ -19,6 +19,7 @@ from tqdm import tqdm
 from core.diagnosis.pipeline import diagnose
 from core.recording.record import record
 from core.standin.effects import CATALOGUE
+from core.standin.outside import OUTSIDE
 from core.standin.scenarios import build_standin
 
 TUNING_SEED = 1000
@@ -27,6 +28,8 @@ TARGETS = {
     "null_false_positive_rate": 0.0,
     "median_heldout_shrink": 0.80,
     "pair_top2_rate": 0.80,
+    "outside_catalogue_recall": 0.90,
+    "false_outside_catalogue_rate": 0.05,
 }
 PAIRS = (
     ("cogging", "payload"),
@@ -35,7 +38,13 @@ PAIRS = (
     ("thermal_drift", "cogging"),
     ("dynamic_friction", "time_delay"),
     ("velocity_sensing", "position_friction"),
+    ("backlash", "thermal_drift"),
+    ("string_compliance", "cogging"),
+    ("payload", "direction_asymmetry"),
+    ("current_lag", "thermal_drift"),
 )
+"""two-effect combinations a rig can hold; ``--cases N`` records the first 2N (all from N = 4 on),
+so the pairs of ``--cases 1-3`` are what they were before the list grew"""
 TRACKING_EFFECTS = ("cogging", "position_friction", "payload", "dynamic_friction", "current_lag", "thermal_drift")
 """effects recorded under the tracking protocol too (the PID with the simulation gains; with
 the two-mass effects, velocity sensing or a delay it chatters at the loop's Nyquist rate)"""
@@ -52,8 +61,10 @@ def _tracking_draw(name: str, rng: np.random.Generator):
     return e
 
 
-def plan(seed: int, cases: int) -> list[dict]:
-    """The cases: ``cases`` draws of each effect, ``cases`` nulls, the pairs and the tracking runs."""
+def plan(seed: int, cases: int, outside: bool = True) -> list[dict]:
+    """The cases: ``cases`` draws of each effect, ``cases`` nulls, the pairs and the tracking runs,
+    and (``outside``) ``cases`` draws of each test-only effect outside the catalogue (from a
+    generator of their own, so that the other cases stay what they were for a seed)."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(cases):
@@ -61,14 +72,24 @@ def plan(seed: int, cases: int) -> list[dict]:
         for name, cls in CATALOGUE.items():
             out.append({"kind": "single", "protocol": "gap-probe", "effects": [cls.draw(rng)], "truth": name,
                         "seed": int(rng.integers(2**31))})  # fmt: skip
-    for a, b in PAIRS[: max(1, cases * 2)]:
+    for a, b in PAIRS[: max(1, cases * 2) if cases < 4 else None]:
         pair = [CATALOGUE[a].draw(rng), CATALOGUE[b].draw(rng)]
         out.append({"kind": "pair", "protocol": "gap-probe", "effects": pair, "seed": int(rng.integers(2**31))})
     out.append({"kind": "null", "protocol": "tracking", "effects": [], "seed": int(rng.integers(2**31))})
     for name in TRACKING_EFFECTS[: max(2, cases * 2)]:
         out.append({"kind": "single", "protocol": "tracking", "effects": [_tracking_draw(name, rng)], "truth": name,
                     "seed": int(rng.integers(2**31))})  # fmt: skip
+    if outside:
+        rng_out = np.random.default_rng([seed, 16])
+        for _ in range(cases):
+            for name, cls in OUTSIDE.items():
+                out.append({"kind": "outside", "protocol": "gap-probe", "effects": [cls.draw(rng_out)],
+                            "truth": name, "seed": int(rng_out.integers(2**31))})  # fmt: skip
     return out
+
+
+def _ratio(a, b):
+    return None if a is None or not b else float(a / b)
 
 
 def run_case(case: dict) -> dict:
@@ -89,14 +110,40 @@ def run_case(case: dict) -> dict:
         "found": doc["found"],
         "heldout_shrink": {n: by_name[n]["heldout_shrink"] for n in truth if n in by_name},
         "unexplained": doc["gap"]["unexplained"],
+        "outside_catalogue": doc["outside_catalogue"],
+        "explained_share": doc["explained_share"],
+        "remaining_share": 1.0 - doc["explained_share"],
+        "implausible_refit": doc["plausibility"]["implausible"],
+        "remainder_variable": doc["remainder"]["variable"],
+        # where each case sits against the verdict's thresholds (how they were chosen)
+        "after_over_floor": _ratio(doc["gap"]["after"], doc["gap"].get("null_floor")),
+        "held_over_free": _ratio(doc["plausibility"]["gap_held"], doc["plausibility"]["gap_free"]),
+        "verdict": doc["verdict"]["text"],
         "elapsed_s": elapsed,
     }
+
+
+def _margins(results: list[dict]) -> dict:
+    """By case kind: the range of the remaining share, of the remaining gap over the null floor
+    and of the held refit's gap over the free one's (the verdict's thresholds: 0.5, 3, 2)."""
+    out = {}
+    for kind in ("null", "single", "pair", "outside"):
+        rs = [r for r in results if r["kind"] == kind]
+        row = {}
+        for key in ("remaining_share", "after_over_floor", "held_over_free"):
+            v = [r.get(key) for r in rs]
+            v = [x for x in v if x is not None]
+            row[key] = [float(min(v)), float(max(v))] if v else None
+        out[kind] = row
+    return out
 
 
 def summarize(results: list[dict]) -> dict:
     singles = [r for r in results if r["kind"] == "single"]
     nulls = [r for r in results if r["kind"] == "null"]
     pairs = [r for r in results if r["kind"] == "pair"]
+    outside = [r for r in results if r["kind"] == "outside"]
+    catalogue = singles + pairs
     labels = ["none", *CATALOGUE]
     confusion = {t: {p: 0 for p in labels} for t in labels}
     for r in singles + nulls:
@@ -109,6 +156,17 @@ def summarize(results: list[dict]) -> dict:
         "null_false_positive_rate": float(np.mean([r["top_effect"] is not None for r in nulls])) if nulls else None,
         "median_heldout_shrink": float(np.median(shrinks)) if shrinks else None,
         "pair_top2_rate": float(np.mean([set(r["truth"]) <= set(r["found"][:2]) for r in pairs])) if pairs else None,
+        "outside_catalogue_recall": (float(np.mean([r["outside_catalogue"] for r in outside])) if outside else None),
+        "remainder_variable_rate": (
+            float(np.mean([r["remainder_variable"] == OUTSIDE[r["truth"][0]].variable for r in outside]))
+            if outside
+            else None
+        ),
+        "false_outside_catalogue_rate": (
+            float(np.mean([r["outside_catalogue"] for r in catalogue])) if catalogue else None
+        ),
+        "null_outside_catalogue_rate": float(np.mean([r["outside_catalogue"] for r in nulls])) if nulls else None,
+        "threshold_margins": _margins(results),
         "confusion": confusion,
         "median_elapsed_s": float(np.median([r["elapsed_s"] for r in results])),
         "targets": TARGETS,
@@ -138,6 +196,15 @@ def format_benchmark(d: dict) -> str:
         f"  median held-out shrink           {d['median_heldout_shrink']:.3f}   (target >= 0.80)",
         f"  pairs with both in the top two   {d['pair_top2_rate']:.3f}   (target >= 0.80)",
         f"  median diagnosis time            {d['median_elapsed_s']:.1f} s",
+    ]
+    if d.get("outside_catalogue_recall") is not None:
+        lines += [
+            f"  outside the catalogue, recall    {d['outside_catalogue_recall']:.3f}   (target >= 0.90)",
+            f"  ... remainder names its variable {d['remainder_variable_rate']:.3f}",
+        ]
+    lines += [
+        f"  false outside_catalogue, catalogue cases {d['false_outside_catalogue_rate']:.3f}   (target <= 0.05)",
+        f"  outside_catalogue on null cases  {d['null_outside_catalogue_rate']:.3f}   (target 0)",
         "confusion (rows: the effect recorded, columns: the top effect found):",
         " " * 20 + " ".join(f"{short[p]:>6s}" for p in labels),
     ]
@@ -148,4 +215,14 @@ def format_benchmark(d: dict) -> str:
     wrong = [c for c in d["cases"] if c["kind"] == "single" and c["top_effect"] != c["truth"][0]]
     for c in wrong[:10]:
         lines.append(f"  missed: {c['truth'][0]} {c['params']} ({c['protocol']}) -> {c['top_effect']}")
+    for kind, row in (d.get("threshold_margins") or {}).items():
+        if any(row.values()):
+            txt = ", ".join(f"{k} {v[0]:.3g}-{v[1]:.3g}" for k, v in row.items() if v)
+            lines.append(f"  {kind:8s} {txt}")
+    for c in d["cases"]:
+        named = c["kind"] == "outside" and c["remainder_variable"] == OUTSIDE[c["truth"][0]].variable
+        if c["kind"] == "outside" and not (c["outside_catalogue"] and named):
+            lines.append(f"  outside missed: {c['truth'][0]} {c['params']} -> {c['verdict']}")
+        elif c["kind"] != "outside" and c.get("outside_catalogue"):
+            lines.append(f"  false outside: {c['truth'] or 'null'} ({c['protocol']}) -> {c['verdict']}")
     return "\n".join(lines)

@@ -145,11 +145,17 @@ def _pair(rec, nom, scored, floors, n_eff, ms_nom, device, lead: int = 3) -> lis
     return best
 
 
+def _admitted(e) -> bool:
+    """A candidate may be found only if it does not grow the common held-out gap by more than
+    SECOND_TOLERANCE of it (its shrink >= -SECOND_TOLERANCE)."""
+    return e[2] >= -SECOND_TOLERANCE
+
+
 def _top(scored: list) -> list:
-    """The best significant candidate: the highest score; among those within TIE of it, the
-    one that closes most of the common gap metric (candidates on one channel that explain it
-    equally well, e.g. a string and a gear play, differ in how well they predict u)."""
-    sig = [e for e in scored if e[1]["significant"]]
+    """The best significant, admitted candidate: the highest score; among those within TIE of
+    it, the one that closes most of the common gap metric (candidates on one channel that
+    explain it equally well, e.g. a string and a gear play, differ in how well they predict u)."""
+    sig = [e for e in scored if e[1]["significant"] and _admitted(e)]
     if not sig:
         return []
     best = sig[0][1]["score"]
@@ -198,8 +204,10 @@ def diagnose(
     run = _nominal_run(rec, nom)
     null = None if run is None else _null_recording(rec, run)
     floors: dict[str, tuple[float, float]] = {}
+    null_floor = None
     if null is not None:
         nom0 = fit_nominal(null, null.fit)
+        null_floor = gap_ms(null, nom0.predict(null.omega, null.domega))
         for name, f in _candidates(null, nom0, device, only=set(cands)).items():
             floors[name] = (f.channel_before, f.channel_after)
     else:
@@ -216,6 +224,8 @@ def diagnose(
     found = _top(scored)
     if not found:  # two effects may each hide the other: try the leading u candidates in pairs
         found = _pair(rec, nom, scored, floors, n_eff, ms_nom, device)
+        if found and gap_ms(rec, found[-1][0].u_hat) > (1.0 + SECOND_TOLERANCE) * ms_nom:
+            found = []  # a pair that grows the common gap is not admitted either
     if len(found) == 1:  # a second effect on what is left, fitted along with the first one
         f1 = found[0][0]
         if f1.channel == "u" and f1.name != "dynamic_friction":
@@ -250,13 +260,59 @@ def diagnose(
             found.append(best2)
     u_after = found[-1][0].u_hat if found else u_nom  # the last one found carries the ones before
     ms_after = gap_ms(rec, u_after)
+    say(0.75, "checking the refit and fitting the remainder")
+    from core.diagnosis.closedloop import nominal_with
+    from core.diagnosis.remainder import fit_remainder
+    from core.diagnosis.verdict import FLOOR_FACTOR, plausibility, verdict
+
+    found_f = [f for f, _, _ in found]
+    u_corr = rec.u.copy()
+    for f in found_f:
+        if f.extra.get("correction") is not None:
+            u_corr = u_corr - f.extra["correction"]
+    found_names = [f.name for f in found_f]
+    plaus = plausibility(rec, u_corr, nominal_with(rec, found_f) if found_f else nom, null_floor, found_names)
+    plaus.pop("held")
+    lugre = bool(found) and found[-1][0].extra.get("correction") is None  # no additive correction
+    if plaus["implausible"] and not lugre:
+        # the free refit absorbed part of the gap, and a refit held to the tolerances pushes its
+        # parameters onto their bounds: the remainder is taken against the datasheet's curve,
+        # whose unit spread the library's constant, sign(omega) and omega terms carry
+        r_rem = u_corr - DATASHEET.predict(rec.omega, rec.domega)
+        against = "the datasheet's model (the refit moved beyond its tolerances), with the found effects"
+    else:
+        r_rem = rec.u - u_after
+        against = "the re-identified model with the found effects"
+    rem = fit_remainder(rec, r_rem)
+    rem.pop("u_correction", None)
+    rem["against"] = against
+    rem["above_floor"] = bool(null_floor is None or gap_ms(rec, rec.u - r_rem) > FLOOR_FACTOR * null_floor)
+    rem["locations"] = locate.locations(rec, metric_residual(rec, r_rem))["top"]
+    verd = verdict(found_names, ms_nom, ms_after, null_floor, plaus, rem)
     say(0.8, "locating the gap")
     where = locate.locations(rec, metric_residual(rec, rec.u - u_nom))
     where_after = locate.locations(rec, metric_residual(rec, rec.u - u_after))
+    found_set = {f.name for f in found_f}
+    effects = []
+    for f, sc, shrink in scored:
+        e = {"name": f.name, "params": f.params, "heldout_shrink": shrink, **sc}
+        if sc["significant"] and shrink < 0.0:
+            e["note"] = (
+                f"closes {sc['channel_score']:.2f} of the explainable gap on its own channel ({f.channel})"
+                f" but {shrink:.2f} of the common u gap"
+            )
+        if sc["significant"] and f.name not in found_set and not _admitted((f, sc, shrink)):
+            e["rejected"] = f"not found: it grows the common u gap (shrink {shrink:.2f} < -{SECOND_TOLERANCE:g})"
+        effects.append(e)
     doc = {
+        "verdict": verd,
+        "outside_catalogue": verd["outside_catalogue"],
+        "explained_share": verd["explained_share"],
+        "remainder": rem,
+        "plausibility": plaus,
         "top_effect": found[0][0].name if found else None,
         "found": [f.name for f, _, _ in found],
-        "effects": [{"name": f.name, "params": f.params, "heldout_shrink": shrink, **sc} for f, sc, shrink in scored],
+        "effects": effects,
         "gap": {
             "metric": (
                 f"mean square of the current residual u - u_hat, low-passed at {METRIC_LOWPASS_HZ:g} Hz,"
@@ -273,6 +329,7 @@ def diagnose(
             },
             "standstill_samples_excluded": float(np.mean(~rec.moving)),
             "heldout_fraction": float(np.mean(~rec.fit)),
+            "null_floor": null_floor,
         },
         "locations": where["top"],
         "location_map": where["all"],

@@ -19,7 +19,8 @@ def format_diagnosis(d: dict) -> str:
     if "validation" in d or "reference_figures" in d:  # a real data set through its adapter
         return _format_adapter(d)
     g = d["gap"]
-    lines = [
+    lines = [*_verdict_lines(d)]
+    lines += [
         f"recording: {d['recording']['samples']} samples, {d['recording']['duration_s']:.1f} s at "
         f"{d['recording']['rate_hz']:.0f} Hz, protocol {d['recording']['protocol'] or '-'}",
         f"gap (MS of u - u_hat low-passed at {METRIC_LOWPASS_HZ:g} Hz, held-out, moving samples) [A^2]: "
@@ -50,6 +51,24 @@ def format_diagnosis(d: dict) -> str:
         ]
     lines.append(f"elapsed {d['elapsed_s']:.1f} s")
     return "\n".join(lines)
+
+
+def _verdict_lines(d: dict) -> list[str]:
+    """The verdict first: 'explained by X (N %)' or 'not in the catalogue: the remainder is ...',
+    why, and what the refit moved; empty for a document without one."""
+    v = d.get("verdict")
+    if not v:
+        return []
+    out = [f"verdict: {v['text']}"]
+    out += [f"  because {w}" for w in v.get("why") or []]
+    rem = d.get("remainder") or {}
+    if v.get("outside_catalogue") and rem.get("terms"):
+        out.append(f"  remainder, against {rem.get('against')}: held-out shrink {rem['heldout_shrink']:.2f}")
+        out += [f"    {t['term']:28s} {t['text']} (shrink {t['heldout_shrink']:.2f})" for t in rem["terms"]]
+    for e in d.get("effects") or []:
+        if e.get("note"):
+            out.append(f"  {e['name']}: {e['note']}")
+    return [*out, ""]
 
 
 def _format_adapter(d: dict) -> str:
@@ -255,7 +274,18 @@ def _sections(doc: dict) -> list[tuple[str, str]]:
     cols = ["name", "channel", "score", "heldout_shrink", "significant", "params"]
     n = doc.get("nominal") or {}
     nominal = [{"": k, **(n.get(k) or {})} for k in ("datasheet", "refit")]
+    v = doc.get("verdict")
+    head = []
+    if v:
+        rem = doc.get("remainder") or {}
+        verdict = f"<p><b>{html.escape(v['text'])}</b></p>" + "".join(
+            f"<p>because {html.escape(w)}</p>" for w in v.get("why") or []
+        )
+        if rem.get("terms"):
+            verdict += _table(rem["terms"], ["term", "variable", "text", "heldout_shrink"])
+        head = [("Verdict", verdict)]
     return [
+        *head,
         ("Recording", _kv(doc.get("recording"))),
         ("Gap", _kv({**(doc.get("gap") or {}), "top_effect": doc.get("top_effect"), "found": doc.get("found")})),
         ("Ranking of the candidate effects", _table([_params(e) for e in doc.get("effects") or []], cols)),

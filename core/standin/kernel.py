@@ -29,6 +29,9 @@ from core.step import controller_step, registers
 
 # flags
 F_LUGRE, F_POSITION, F_COGGING, F_TWO_MASS, F_BACKLASH, F_LAG, F_SENSING, F_DELAY, F_DRIFT = (1 << i for i in range(9))
+F_STROKE, F_DRAG, F_DRUM = (1 << i for i in range(9, 12))
+"""the test-only effects outside the catalogue (:mod:`core.standin.outside`)"""
+F_EXTERNAL = F_STROKE | F_DRAG | F_DRUM
 
 # effect parameter vector ep
 (
@@ -57,8 +60,14 @@ F_LUGRE, F_POSITION, F_COGGING, F_TWO_MASS, F_BACKLASH, F_LAG, F_SENSING, F_DELA
     E_DRIFT_RATE,
     E_NSUB,
     E_TRAVEL,
-) = range(25)
-N_EP = 25
+    E_STROKE_SLOPE,
+    E_STROKE_CENTER,
+    E_DRAG_C,
+    E_DRUM_AMP,
+    E_DRUM_ORDER,
+    E_DRUM_PHASE,
+) = range(31)
+N_EP = 31
 
 # state xs
 (
@@ -157,6 +166,21 @@ def standin_friction_A(omega, x, t, fp, flags, ep):
 
 
 @njit(cache=True)
+def external_force_A(x, omega, theta_m, flags, ep):
+    """The test-only forces outside the catalogue [A] at carriage position ``x`` [m], velocity
+    ``omega`` [rps] and motor angle ``theta_m`` [rev] (:mod:`core.standin.outside`): a force
+    along the stroke, a drag growing with the square of the speed, a ripple locked to the drum."""
+    f = 0.0
+    if flags & F_STROKE:
+        f += ep[E_STROKE_SLOPE] * (x - ep[E_STROKE_CENTER])
+    if flags & F_DRAG:
+        f += ep[E_DRAG_C] * omega * abs(omega)
+    if flags & F_DRUM:
+        f += ep[E_DRUM_AMP] * math.sin(2.0 * math.pi * ep[E_DRUM_ORDER] * theta_m + ep[E_DRUM_PHASE])
+    return f
+
+
+@njit(cache=True)
 def _lugre_body(theta, omega, z, drive, J, fp, ep, h, stop):
     """One sub-step of a body of inertia ``J`` [A per rps/s] under ``drive`` [A] with LuGre
     friction; semi-implicit: velocity from the force at the start, then z (exact) and angle
@@ -239,6 +263,8 @@ def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, r
             drive = cur
             if flags & F_COGGING:
                 drive = cur - ep[E_COG_AMP] * math.sin(2.0 * math.pi * ep[E_COG_N] * th_m + ep[E_COG_PHASE])
+            if flags & F_EXTERNAL:
+                drive -= external_force_A(x_c, w_m, th_m, flags, ep)
             if flags & F_LUGRE:
                 fr = 0.0
                 for _ in range(n_sub):
@@ -265,10 +291,13 @@ def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, r
                     drive_m -= ep[E_COG_AMP] * math.sin(2.0 * math.pi * ep[E_COG_N] * th_m + ep[E_COG_PHASE])
                 w_m = w_m + h * drive_m / jm
                 th_m = th_m + h * w_m
+                tau_c = tau
+                if flags & F_EXTERNAL:
+                    tau_c = tau - external_force_A(th_c * travel, w_c, th_m, flags, ep)
                 if flags & F_LUGRE:
-                    th_c, w_c, z, fr = _lugre_body(th_c, w_c, z, tau, jc, f, ep, h, stop)
+                    th_c, w_c, z, fr = _lugre_body(th_c, w_c, z, tau_c, jc, f, ep, h, stop)
                 else:
-                    th_c, w_c, fr = rig_step(th_c, w_c, tau, f, plant_c)
+                    th_c, w_c, fr = rig_step(th_c, w_c, tau_c, f, plant_c)
         out[O_U, j] = u
         out[O_FHAT, j] = fh
         out[O_FRICTION, j] = fr

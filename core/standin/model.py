@@ -80,7 +80,7 @@ class Standin:
         names = [e.name for e in self.effects]
         if len(set(names)) != len(names):
             raise ParameterError(f"an effect may appear once: {names}")
-        object.__setattr__(self, "effects", tuple(sorted(self.effects, key=lambda e: list(CATALOGUE).index(e.name))))
+        object.__setattr__(self, "effects", tuple(sorted(self.effects, key=_datasheet_order)))
         self.kernel()  # validates the combination
 
     @staticmethod
@@ -202,6 +202,9 @@ class Standin:
         if isinstance(e, ThermalDrift):
             flags |= K.F_DRIFT
             ep[K.E_DRIFT_RATE] = math.log(1.0 - e.fall_per_min) / 60.0
+        for e in self.effects:  # test-only effects outside the catalogue set their own parameters
+            if e.name not in CATALOGUE and hasattr(e, "to_kernel"):
+                flags |= e.to_kernel(ep, rig)
         ep[K.E_NSUB] = float(max(1, math.ceil(stiff * dt / SUBSTEP_OMEGA_H)))
         return plant, fp, flags, ep
 
@@ -215,6 +218,12 @@ class Standin:
         if isinstance(e, VelocitySensing):
             buf[K.DELAY_RING :] = math.floor(theta_rev * e.counts_per_rev) / e.counts_per_rev
         return xs, buf
+
+
+def _datasheet_order(e: Effect) -> tuple[int, str]:
+    """The datasheet's order; effects outside the catalogue (test-only) come after, by name."""
+    order = list(CATALOGUE)
+    return (order.index(e.name), "") if e.name in order else (len(order), e.name)
 
 
 def _split(rig: RigParams) -> tuple[float, float]:

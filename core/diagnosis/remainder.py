@@ -1,0 +1,181 @@
+"""What no catalogue effect explains: the residual left after the found effects, fitted on the
+fitting part against a library of named physical terms by orthogonal matching pursuit
+(scikit-learn), the number of terms chosen on the held-out part.
+
+Every term is a column in equivalent current: its coefficient is in A per unit of its
+variable (``unit``), and a term says which variable it reads (position, speed, angle, time,
+current, acceleration, direction) so that the remainder can name it. Columns and residual are
+low-passed as the gap metric takes them (a linear filter: fitting the filtered columns is the
+metric's own least squares), and the score is the gap metric's held-out shrink.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.diagnosis.data import Recording, metric_residual, ms
+from core.params import NOMINAL_RIG
+
+GEAR_RATIO = NOMINAL_RIG.gear_ratio
+MAX_TERMS = 6
+"""the most terms a remainder may hold"""
+KEEP_WITHIN = 0.02
+"""the sparsest path point whose held-out gap is within this fraction of the residual's gap of
+the best one is kept (fewer terms when more buy almost nothing)"""
+MIN_TERM_SHRINK = 0.03
+"""a kept term must close at least this share of the residual's held-out gap as it enters"""
+DRUM_ORDERS = tuple(range(1, 13))
+"""drum-angle harmonics in the library [per drum rev]; 6 and 12 are the motor's 1 and 2"""
+LAGS_MS = (2.0, 5.0)
+"""lags of the current command and of the acceleration in the library [ms]"""
+
+
+@dataclass(frozen=True)
+class Term:
+    name: str
+    variable: str
+    unit: str
+    """the coefficient's unit, as a phrase: '{coef} A per m of travel, both directions'"""
+    group: str
+    """sin and cos of one harmonic share a group and are reported as one amplitude"""
+
+
+def _lag(v: np.ndarray, n: int) -> np.ndarray:
+    out = np.empty_like(v)
+    out[:n] = v[0]
+    out[n:] = v[:-n]
+    return out
+
+
+def library(rec: Recording) -> tuple[list[Term], np.ndarray]:
+    """The named terms and their columns (N x p) on the recording."""
+    w, s = rec.omega, np.sign(rec.omega)
+    tt = rec.t - rec.t[0]
+    terms: list[tuple[Term, np.ndarray]] = []
+
+    def add(name, variable, unit, col, group=None):
+        terms.append((Term(name, variable, unit, group or name), col))
+
+    add("constant", "direction", "A, both directions", np.ones_like(w))
+    add("sign(omega)", "direction", "A against the motion", s)
+    add("omega", "speed", "A per rps", w)
+    add("omega*|omega|", "speed", "A per rps^2 (a drag growing with the square of the speed)", w * np.abs(w))
+    add("omega^3", "speed", "A per rps^3", w**3)
+    add("sign(omega)*sqrt|omega|", "speed", "A per sqrt(rps), against the motion", s * np.sqrt(np.abs(w)))
+    add("sign(omega)*exp(-|omega|)", "speed", "A at low speed (falling over 1 rps), against the motion",
+        s * np.exp(-np.abs(w)))  # fmt: skip
+    x = rec.position_m
+    if x is not None:
+        xc = x - float(np.mean(x))
+        add("x", "position", "A per m of travel, both directions", xc)
+        add("x^2", "position", "A per m^2 of travel, both directions", xc**2)
+        add("sign(omega)*x", "position", "A per m of travel, against the motion", s * xc)
+        add("omega*x", "position", "A per (rps m)", w * xc)
+    if rec.theta is not None:
+        for k in DRUM_ORDERS:
+            ph = 2.0 * math.pi * k * rec.theta / GEAR_RATIO
+            g = f"drum{k}"
+            what = f"A at {k} per drum revolution" + (f" ({k // 6} per motor revolution)" if k % 6 == 0 else "")
+            add(f"sin(2pi*{k}*theta_drum)", "angle", what, np.sin(ph), g)
+            add(f"cos(2pi*{k}*theta_drum)", "angle", what, np.cos(ph), g)
+    add("t", "time", "A per minute, both directions", tt / 60.0)
+    add("omega*t", "time", "A per rps per minute (viscous drift)", w * tt / 60.0)
+    add("exp(-t/30 s)", "time", "A decaying over 30 s", np.exp(-tt / 30.0))
+    add("omega*exp(-t/30 s)", "time", "A per rps decaying over 30 s", w * np.exp(-tt / 30.0))
+    add("domega/dt", "acceleration", "A per rps/s (an inertia error)", rec.domega)
+    for lag in LAGS_MS:
+        n = max(1, round(lag * 1e-3 * rec.rate_hz))
+        add(f"u(t-{lag:g} ms)-u(t)", "current", f"A per A of command change over {lag:g} ms", _lag(rec.u, n) - rec.u)
+        add(f"domega/dt(t-{lag:g} ms)", "acceleration", f"A per rps/s, {lag:g} ms late", _lag(rec.domega, n))
+    names = [t for t, _ in terms]
+    return names, np.column_stack([c for _, c in terms])
+
+
+def _describe(term: Term, coef: float, amp: float | None) -> str:
+    if term.group.startswith("drum"):
+        return f"{amp:.3g} {term.unit}"
+    return f"{coef:.3g} {term.unit}"
+
+
+def fit_remainder(rec: Recording, r: np.ndarray) -> dict:
+    """The remainder of the current residual ``r`` [A]: the sparse set of library terms that
+    closes most of its held-out gap, each with its coefficient and its held-out shrink."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.linear_model import OrthogonalMatchingPursuit
+
+    terms, X = library(rec)
+    fit, held = rec.moving & rec.fit, rec.moving & ~rec.fit
+    y = metric_residual(rec, r)
+    Xf = np.column_stack([metric_residual(rec, X[:, j]) for j in range(X.shape[1])])
+    scale = np.sqrt(np.mean(Xf[fit] ** 2, axis=0))
+    ok = scale > 1e-12
+    Z = np.where(ok, Xf / np.where(ok, scale, 1.0), 0.0)
+    ms0 = ms(y[held])
+    out = {"terms": [], "heldout_shrink": 0.0, "variable": None, "library_size": len(terms)}
+    if ms0 <= 0 or fit.sum() < 10 or held.sum() < 10:
+        return out
+    path = []
+    order: list[int] = []
+    for k in range(1, MAX_TERMS + 1):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", (ConvergenceWarning, RuntimeWarning, UserWarning))
+            omp = OrthogonalMatchingPursuit(n_nonzero_coefs=k, fit_intercept=False).fit(Z[fit], y[fit])
+        c = omp.coef_
+        for j in np.flatnonzero(c):
+            if j not in order:
+                order.append(int(j))
+        path.append((k, c.copy(), ms(y[held] - Z[held] @ c)))
+    best = min(p[2] for p in path)
+    k_keep, coef, ms_keep = next(p for p in path if p[2] <= best + KEEP_WITHIN * ms0)
+    # each term's shrink as it enters (OMP's order), on the held-out part
+    chosen = [j for j in order if coef[j] != 0.0][:k_keep]
+    prev = ms0
+    shrink_of = {}
+    for m in range(1, len(chosen) + 1):
+        sub = chosen[:m]
+        c_sub, *_ = np.linalg.lstsq(Z[fit][:, sub], y[fit], rcond=None)
+        now = ms(y[held] - Z[held][:, sub] @ c_sub)
+        shrink_of[chosen[m - 1]] = (prev - now) / ms0
+        prev = now
+    keep = [j for j in chosen if shrink_of[j] >= MIN_TERM_SHRINK]
+    if not keep:
+        return out
+    c_keep, *_ = np.linalg.lstsq(Z[fit][:, keep], y[fit], rcond=None)
+    ms_keep = ms(y[held] - Z[held][:, keep] @ c_keep)
+    coef_units = {j: float(c / scale[j]) for j, c in zip(keep, c_keep, strict=True)}
+    groups: dict[str, dict] = {}
+    for j in keep:
+        t = terms[j]
+        g = groups.setdefault(t.group, {"name": t.name, "variable": t.variable, "columns": [], "shrink": 0.0})
+        g["columns"].append(j)
+        g["shrink"] += shrink_of[j]
+    for gname, g in groups.items():
+        t = terms[g["columns"][0]]
+        cs = [coef_units[j] for j in g["columns"]]
+        amp = float(math.hypot(*cs)) if gname.startswith("drum") else None
+        if gname.startswith("drum"):
+            g["name"] = f"ripple at {gname[4:]} per drum rev"
+        out["terms"].append({
+            "term": g["name"],
+            "variable": g["variable"],
+            "coefficient_A": cs[0] if amp is None else amp,
+            "unit": t.unit,
+            "text": _describe(t, cs[0], amp),
+            "heldout_shrink": float(g["shrink"]),
+        })  # fmt: skip
+    out["terms"].sort(key=lambda e: e["heldout_shrink"], reverse=True)
+    out["heldout_shrink"] = float(1.0 - ms_keep / ms0)
+    out["variable"] = out["terms"][0]["variable"]
+    out["u_correction"] = Z[:, keep] @ c_keep  # low-passed correction [A], for the caller
+    return out
+
+
+def describe(rem: dict, n: int = 3) -> str:
+    """'0.41 A per m of travel, both directions (x, shrink 0.93); ...'"""
+    if not rem["terms"]:
+        return "nothing the library of named terms explains"
+    return "; ".join(f"{t['text']} ({t['term']}, held-out shrink {t['heldout_shrink']:.2f})" for t in rem["terms"][:n])
