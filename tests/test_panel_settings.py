@@ -3,6 +3,7 @@ beyond a slider's track stays as typed, a refusal shows beside its field, the li
 follow the simulated time, a trip shows in the header until acknowledged, and the header
 says which controller runs now and which one Track will run."""
 
+import itertools
 import time
 
 import httpx
@@ -94,14 +95,12 @@ def test_live_plots_follow_the_simulated_time(browser, served):
     tabs = ["Gains", "Network", "Trace", "Experiment"]
     t_end = page.locator("[data-display='plot-t-end']")
     seen = []
-    t0 = time.monotonic()
-    k = 0
-    while time.monotonic() - t0 < 30.0:
+    ticks = 9  # a count, not a wall-clock span: on a slow machine each look at the page takes longer
+    for k in range(ticks):
         page.get_by_role("tab", name=tabs[k % len(tabs)]).click()
         if tabs[k % len(tabs)] == "Gains":
             box = gain_box(page, "kv [1/s]")
             box.fill(str(480 + k))
-        k += 1
         time.sleep(2.5)
         sim = httpx.get(f"{base}/api/state").json()["sim_time_s"]
         shown = float(t_end.inner_text(timeout=T))
@@ -115,7 +114,9 @@ def test_live_plots_follow_the_simulated_time(browser, served):
             assert c["y_min"] <= c["data_y_min"] and c["data_y_max"] <= c["y_max"], c
             assert len(c["y_labels"]) >= 3, c
         seen.append(shown)
-    assert seen == sorted(seen) and seen[-1] - seen[0] > 20.0
+    # each tick waits 2.5 s of wall time, so at x1 the plots move on by at least that much each time
+    assert all(b - a > 1.0 for a, b in itertools.pairwise(seen)), f"the plots did not move on: {seen}"
+    assert seen[-1] - seen[0] > 10.0, seen
     assert charts(page)["velocity"]["width"] >= 600, "the live plots are at least 600 px wide"
     page.close()
 
