@@ -118,6 +118,33 @@ def cmd_track(args) -> None:
     )
 
 
+def cmd_compare(args) -> None:
+    from tqdm import tqdm
+
+    from core.experiments.compare import ROWS, check, compare, figures, format_compare
+
+    if args.seed is None:
+        args.seed = 0  # a compare is one unit, the same in every run
+    rows = tuple(r.strip() for r in args.rows.split(",")) if args.rows else ROWS
+    check(args.task, args.gains, rows)
+    sd = _standin(args)
+    with tqdm(total=len(rows), disable=args.json, desc="compare", unit="row") as bar:
+        started = []
+
+        def say(label):
+            bar.update(1 if started else 0)  # the row before is done
+            started.append(label)
+            bar.set_postfix_str(label + (" (record a gap probe, diagnose it)" if label == "nfl_informed" else ""))
+
+        doc, results = compare(sd, args.task, args.gains, args.cycles, rows, seed=args.seed, progress=say)
+        bar.update(bar.total - bar.n)
+    text = format_compare(doc)
+    if args.out:
+        doc["figures"] = [str(p) for p in figures(args.out, doc, results)]
+        text += "\nfigures: " + ", ".join(doc["figures"])
+    _emit(args, doc, text)
+
+
 def cmd_table1(args) -> None:
     from core.experiments.table1 import format_table1, table1
 
@@ -427,6 +454,13 @@ def build_parser() -> argparse.ArgumentParser:
         ("n", "rad/s"),
     ):
         s.add_argument(f"--{g}", type=float, help=f"override gain {g} [{unit}]")
+    _rig_options(s)
+    s = add("compare", cmd_compare, "the compensations side by side on one rig and task: RMS error per cycle")
+    s.add_argument("--task", default="paper", help="paper, low-velocity, reversals or payload-step")
+    s.add_argument("--gains", choices=("sim", "exp"), default="exp", help="the paper's simulation or experiment gains")
+    s.add_argument("--cycles", type=int, default=20, help="cycles of the task's reference to run and score")
+    s.add_argument("--rows", metavar="A,B", help="only these compensations (default: all; labels as in the JSON)")
+    s.add_argument("--out", metavar="DIR", help="write the figures (PNG) into DIR")
     _rig_options(s)
     s = add("table1", cmd_table1, "identify -> train -> track: the paper's Table 1 beside ours")
     s.add_argument("--plot", metavar="DIR", help="write Fig. 5 and Fig. 10 as PNG into DIR")

@@ -19,14 +19,24 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from core.control import KIND, NFLGains, PIDGains, PIGains
+from core.control import KIND, LuGreGains, NFLAdaptiveGains, NFLGains, PIDGains, PIGains
+from core.control import vectors as V
 from core.errors import ParameterError
 from core.friction import FrictionModel
-from core.network.model import PAPER_WEIGHTS, f_hat
-from core.params import GAIN_SETS, IDENTIFY_PI_GAINS, NOMINAL_FRICTION, NOMINAL_RIG, NetworkWeights, RigParams
+from core.network.model import PAPER_WEIGHTS
+from core.params import (
+    ADAPTATION,
+    GAIN_SETS,
+    IDENTIFY_PI_GAINS,
+    NOMINAL_FRICTION,
+    NOMINAL_RIG,
+    AdaptationSettings,
+    NetworkWeights,
+    RigParams,
+)
 from core.reference import PAPER_REFERENCE, SINE_RESYNC_STEPS, kernel_table, reference_step
 from core.rig import P_DT, plant_vector, rig_step
-from core.step import controller_step, registers
+from core.step import cogging_feed_forward, controller_step, friction_estimate, registers
 from core.trace import Trace
 
 # controller parameter vector
@@ -38,6 +48,7 @@ S_INTEG, S_FILT = range(2)
 # rows of the block output
 OUT_THETA, OUT_OMEGA, OUT_U, OUT_FHAT, OUT_FRICTION, OUT_OMEGA_REF, OUT_THETA_REF = range(7)
 OPEN_LOOP, PI, PID, NFL = KIND["open_loop"], KIND["pi"], KIND["pid"], KIND["nfl"]
+NFL_ADAPTIVE, LUGRE = KIND["nfl_adaptive"], KIND["lugre"]
 
 
 @njit(cache=True, nogil=True)
@@ -66,9 +77,9 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0,
             rkind, rp, rtab, k0 + k - rk0, dt, ph_s, ph_c, started, sync, rot_c, rot_s
         )
         th_ref += rth0
-        fh = f_hat(omega, omega_prev, W1, W2)
+        fh = friction_estimate(ckind, cp, cs, omega, omega_prev, W1, W2, dt) + cogging_feed_forward(cp, theta)
         u, integ, filt = controller_step(
-            ckind, cp, w_ref - omega, th_ref - theta, dw_ref, fh, integ, filt, u_ref[k], dt
+            ckind, cp, cs, w_ref - omega, th_ref - theta, dw_ref, fh, integ, filt, u_ref[k], dt
         )
         theta_n, omega_n, fr = rig_step(theta, omega, u, fp, plant)
         out[0, k] = theta
@@ -85,7 +96,7 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0,
     rs[0], rs[1], rs[2] = ph_s, ph_c, started
 
 
-_GAIN_TYPES = {"pi": PIGains, "pid": PIDGains, "nfl": NFLGains}
+_GAIN_TYPES = {"pi": PIGains, "pid": PIDGains, "nfl": NFLGains, "nfl_adaptive": NFLAdaptiveGains, "lugre": LuGreGains}
 
 
 @dataclass(frozen=True)
@@ -106,6 +117,13 @@ class LoopConfig:
     standin: object = None
     """None: the nominal rig (``rig``, ``friction``); a :class:`core.standin.Standin`: that unit
     with its effects is the plant instead (the controller still uses the datasheet's ``rig``)"""
+    adaptation: AdaptationSettings = ADAPTATION
+    """nfl_adaptive's adaptation"""
+    adapted_W2_A: tuple | None = None
+    """nfl_adaptive's output weights [A] after a reset; None: the network's ``weights.W2``"""
+    cogging_ff: tuple = (0.0, 0.0, 0.0)
+    """a cogging feed-forward added to F_hat at the measured angle: (amplitude [A], ripples per
+    rev, phase [rad]); amplitude 0: none (the diagnosis-informed NFL)"""
 
     def __post_init__(self) -> None:
         if self.controller not in KIND:
@@ -118,7 +136,7 @@ class LoopConfig:
             raise ParameterError(f"controller {self.controller} needs {want.__name__}, got {type(self.gains).__name__}")
 
     def controller_vector(self) -> np.ndarray:
-        cp = np.zeros(7)
+        cp = np.zeros(V.N_CP)
         g = self.gains
         if isinstance(g, (PIDGains, PIGains)):
             cp[C_KP], cp[C_KI] = g.kp, g.ki
@@ -128,7 +146,27 @@ class LoopConfig:
             cp[C_KP], cp[C_KV] = g.kp, g.kv
         cp[C_JHAT] = self.rig.J_prime_A_per_rps2 if self.J_hat_A_per_rps2 is None else self.J_hat_A_per_rps2
         cp[C_IMAX] = self.rig.i_max_A
+        a = self.adaptation
+        cp[V.C_ADAPT] = 1.0 if a.enabled else 0.0
+        cp[V.C_LAMBDA], cp[V.C_DEADBAND], cp[V.C_P0], cp[V.C_PMAX] = a.forgetting, a.deadband_rps, a.P0, a.P_max
+        cp[V.C_FILT_A] = 1.0 - math.exp(-self.rig.dt_s / a.filter_s)
+        cp[V.C_HOLD] = round(3.0 * a.filter_s / self.rig.dt_s)
+        cp[V.C_LO : V.C_LO + 3], cp[V.C_HI : V.C_HI + 3] = a.W2_min_A, a.W2_max_A
+        cp[V.C_ACTIVE : V.C_ACTIVE + 3] = self.weights.mask.max(axis=1) > 0
+        # a hidden output's size at 10 rps: the viscous neuron's (W1 ~ 6e-4) is ~0.006, the others' 1
+        cp[V.C_SCALE : V.C_SCALE + 3] = np.maximum(np.tanh(10.0 * np.abs(self.weights.W1).sum(axis=1)), 1e-6)
+        cp[V.C_COG_AMP], cp[V.C_COG_N], cp[V.C_COG_PHASE] = self.cogging_ff
+        if isinstance(g, LuGreGains):
+            cp[V.C_SIGMA0], cp[V.C_SIGMA1], cp[V.C_FC] = g.sigma0, g.sigma1, g.F_C
+            cp[V.C_FS], cp[V.C_WS], cp[V.C_FV] = g.F_S, g.omega_s, g.F_v
         return cp
+
+    def start_W2(self) -> np.ndarray:
+        """nfl_adaptive's output weights after a reset [A], within the bounds; zero for a neuron
+        whose inputs are all pruned."""
+        w = np.array(self.weights.W2 if self.adapted_W2_A is None else self.adapted_W2_A, dtype=float)
+        w = np.clip(w, self.adaptation.W2_min_A, self.adaptation.W2_max_A)
+        return np.where(self.weights.mask.max(axis=1) > 0, w, 0.0)
 
 
 class ClosedLoop:
@@ -136,7 +174,8 @@ class ClosedLoop:
 
     def __init__(self, config: LoopConfig, theta0_rev: float = 0.0) -> None:
         self.x = np.array([theta0_rev, 0.0, 0.0])
-        self.cs = np.zeros(2)
+        self.cs = np.zeros(V.N_CS)
+        """the controller's state (:mod:`core.control.vectors`): integral, filter, adaptation, observer"""
         self.k = 0
         """steps taken; simulated time is k * dt [s]"""
         self.ref_k0 = 0
@@ -153,7 +192,9 @@ class ClosedLoop:
     def configure(self, config: LoopConfig, reset_controller: bool | None = None) -> None:
         """Apply a new configuration; the controller's state is reset when the controller changes."""
         old = getattr(self, "config", None)
-        if reset_controller or (reset_controller is None and old is not None and old.controller != config.controller):
+        changed = old is not None and old.controller != config.controller
+        reset = reset_controller or (reset_controller is None and changed)
+        if reset:
             self.cs[:] = 0.0
         self.config = config
         self._configure_standin(old, config)
@@ -167,6 +208,23 @@ class ClosedLoop:
             self._rkind, self._rp = config.reference.kernel_params()
             self._rtab = kernel_table(config.reference)
             self._rs = np.zeros(3)  # sine phasor: sin, cos, started (0/1)
+        if old is None or reset or (old.adapted_W2_A != config.adapted_W2_A and self._kind == NFL_ADAPTIVE):
+            self.reset_adaptation()
+
+    def reset_adaptation(self) -> None:
+        """nfl_adaptive from its start weights (:meth:`LoopConfig.start_W2`) with the covariance
+        P0*I; the LuGre observer's bristles relaxed."""
+        cs, a = self.cs, self.config.adaptation
+        cs[V.S_W2 : V.S_W2 + 3] = self.config.start_W2()
+        cs[V.S_P : V.S_P + 9] = (np.eye(3) * a.P0).ravel()
+        cs[V.S_UF] = cs[V.S_MOVING] = cs[V.S_UPDATES] = cs[V.S_Z] = 0.0
+        cs[V.S_WF] = self.x[1]
+        cs[V.S_PHIF : V.S_PHIF + 3] = 0.0
+
+    @property
+    def adapted_W2_A(self) -> np.ndarray:
+        """nfl_adaptive's output weights now [A]"""
+        return self.cs[V.S_W2 : V.S_W2 + 3].copy()
 
     def _configure_standin(self, old: LoopConfig | None, config: LoopConfig) -> None:
         sd = config.standin
@@ -180,7 +238,7 @@ class ClosedLoop:
         if was is None:  # switching in: start from the present motion, bristles relaxed
             self._xs, self._buf = sd.initial_state(float(self.x[0]), float(self.x[1]))
             self._xs[K.X_SEEN_PREV] = self.x[2]
-            self._xs[K.X_INTEG], self._xs[K.X_FILT] = self.cs
+            self._xs[K.X_INTEG :] = self.cs
         else:
             if (flags ^ was[2]) & K.F_TWO_MASS:  # the carriage joins or leaves the motor
                 self._xs[K.X_THETA_C], self._xs[K.X_OMEGA_C] = self._xs[K.X_THETA_M], self._xs[K.X_OMEGA_M]
@@ -196,6 +254,7 @@ class ClosedLoop:
         """At rest at ``theta_rev`` [rev] with the controller's states zero."""
         self.x[:] = (theta_rev, 0.0, 0.0)
         self.cs[:] = 0.0
+        self.reset_adaptation()
         if self._sd is not None:
             self._xs, self._buf = self.config.standin.initial_state(theta_rev)
 
@@ -266,13 +325,13 @@ class ClosedLoop:
             kernel = K.standin_block.py_func
         plant, fp, flags, ep = self._sd
         xs = self._xs
-        xs[K.X_INTEG], xs[K.X_FILT] = self.cs
+        xs[K.X_INTEG :] = self.cs
         out = np.empty((K.N_OUT, n_steps))
         kernel(
             self.k, xs, self._buf, plant, fp, flags, ep, self._kind, self._cp, self._W1, self._W2,
             self._rkind, self._rp, self._rtab, self._rs, self.ref_k0, self.ref_theta0_rev, u_ref, out,
         )  # fmt: skip
-        self.cs[:] = xs[K.X_INTEG], xs[K.X_FILT]
+        self.cs[:] = xs[K.X_INTEG :]
         # what the rest of the project reads as "the state": what the sensors say
         self.x[:] = (xs[K.X_THETA_M], xs[K.X_OMEGA_M], xs[K.X_SEEN_PREV])
         t = (self.k + np.arange(n_steps)) * self.config.rig.dt_s

@@ -18,7 +18,7 @@ SIGNAL_UNITS: dict[str, str] = {
 
 CAPTURE_SIGNALS = ("u", "omega", "omega_ref", "theta", "theta_ref", "x", "i", "friction_hat", "error")
 """what a TRACE capture can record (the loop's signals; ``friction`` is the simulation's own)"""
-CONTROLLERS = ("open_loop", "pi", "pid", "nfl")
+CONTROLLERS = ("open_loop", "pi", "pid", "nfl", "nfl_adaptive", "lugre")
 MODES = ("idle", "identify", "train", "track")
 REFERENCES = ("paper", "sine", "constant", "step")
 GAIN_SET_NAMES = {"sim": "paper-sim", "exp": "paper-exp"}

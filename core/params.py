@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.control.gains import NFLGains, PIDGains, PIGains
+from core.control.gains import LuGreGains, NFLAdaptiveGains, NFLGains, PIDGains, PIGains
+from core.errors import ParameterError
 from core.friction import Tustin
 
 W1_LIMIT_PER_RPS = 1e7
@@ -73,10 +74,73 @@ NOMINAL_FRICTION = Tustin(F_S_A=0.110, F_C_A=0.092, omega_s_rps=0.32, F_v_A_per_
 """the "sim" friction model, values read off the paper's network (eq. 3.8)"""
 
 GAIN_SETS: dict[str, dict[str, object]] = {
-    "sim": {"pid": PIDGains(kp=0.01, ki=0.07, kd=0.005, n=100.0), "nfl": NFLGains(kp=1000.0, kv=500.0)},
-    "exp": {"pid": PIDGains(kp=0.005, ki=0.04, kd=0.001, n=100.0), "nfl": NFLGains(kp=600.0, kv=250.0)},
+    "sim": {
+        "pid": PIDGains(kp=0.01, ki=0.07, kd=0.005, n=100.0),
+        "nfl": NFLGains(kp=1000.0, kv=500.0),
+        "nfl_adaptive": NFLAdaptiveGains(kp=1000.0, kv=500.0),
+        "lugre": LuGreGains(kp=1000.0, kv=500.0),
+    },
+    "exp": {
+        "pid": PIDGains(kp=0.005, ki=0.04, kd=0.001, n=100.0),
+        "nfl": NFLGains(kp=600.0, kv=250.0),
+        "nfl_adaptive": NFLAdaptiveGains(kp=600.0, kv=250.0),
+        "lugre": LuGreGains(kp=600.0, kv=250.0),
+    },
 }
-"""the paper's simulation and experiment gains (parameter sets ``paper-sim`` and ``paper-exp``)"""
+"""the paper's simulation and experiment gains (parameter sets ``paper-sim`` and ``paper-exp``);
+``nfl_adaptive`` and ``lugre`` (beyond the paper) take the NFL's outer loop of the same set, and
+``lugre`` the datasheet's friction curve and the stand-in's default bristles (sigma0 = 40 A/rev,
+sigma1 = 2*0.8*sqrt(sigma0*J')) until the identification and the presliding test give its own"""
+
+
+@dataclass(frozen=True)
+class AdaptationSettings:
+    """Adaptation of ``nfl_adaptive`` (:mod:`core.control.adaptive`): RLS on the output weights W2."""
+
+    enabled: bool = True
+    """adapt while tracking; off: the adapted weights stay as they are"""
+    forgetting: float = 0.99999
+    """forgetting factor lambda, 0 < lambda <= 1 [-]: a memory of about dt/(1 - lambda) = 10 s.
+    Project's choice: measured on the lab-rig stand-in (README)"""
+    W2_min_A: tuple[float, float, float] = (-0.2, 0.0, 0.0)
+    """lower bounds of the adapted W2 [A]: Stribeck, viscous, sign neuron"""
+    W2_max_A: tuple[float, float, float] = (0.2, 10.0, 0.5)
+    """upper bounds [A] (the viscous neuron's 10 A is F_v up to 0.006 A/rps with W1 = 6e-4)"""
+    deadband_rps: float = 0.1
+    """no adaptation while |omega| < this [rps] (and for 3 filter time constants after)"""
+    filter_s: float = 0.005
+    """time constant of the regression's filters [s]"""
+    P0: float = 0.01
+    """covariance after a reset, times the identity, in the fit's scaled weights (each neuron's
+    share of F_hat at 10 rps) [A^2]: about 0.1 A of doubt in each share. Project's choice: a P0
+    of 1 let the first cycle's few samples throw the weights about (2.6 rps on lab-rig, exp)"""
+    P_max: float = 1.0
+    """the covariance stops forgetting once its trace reaches this [A^2] (no wind-up in the
+    directions the motion does not excite: the Stribeck and sign neurons look alike above 1 rps)"""
+
+    def __post_init__(self) -> None:
+        nums = {k: getattr(self, k) for k in ("forgetting", "deadband_rps", "filter_s", "P0", "P_max")}
+        for k, v in {**nums, **{f"W2_min_A[{i}]": v for i, v in enumerate(self.W2_min_A)}}.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ParameterError(f"adaptation {k} must be a finite number, got {v!r}")
+        for i, v in enumerate(self.W2_max_A):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ParameterError(f"adaptation W2_max_A[{i}] must be a finite number, got {v!r}")
+        if not 0.0 < self.forgetting <= 1.0:
+            raise ParameterError(f"adaptation forgetting must be in (0, 1], got {self.forgetting}")
+        if len(self.W2_min_A) != 3 or len(self.W2_max_A) != 3:
+            raise ParameterError("adaptation W2_min_A and W2_max_A have three values each")
+        for i, (lo, hi) in enumerate(zip(self.W2_min_A, self.W2_max_A, strict=True)):
+            if not -W2_LIMIT_A <= lo <= hi <= W2_LIMIT_A:
+                raise ParameterError(
+                    f"adaptation bounds of W2[{i}]: need -{W2_LIMIT_A:g} <= min <= max <= {W2_LIMIT_A:g}, "
+                    f"got [{lo}, {hi}]"
+                )
+        if self.deadband_rps < 0.0 or self.filter_s <= 0.0 or self.P0 <= 0.0 or self.P_max < self.P0:
+            raise ParameterError("adaptation needs deadband_rps >= 0, filter_s > 0, P0 > 0, P_max >= P0")
+
+
+ADAPTATION = AdaptationSettings()
 
 IDENTIFY_PI_GAINS = PIGains(kp=0.2, ki=10.0)
 """Project's choice. kp = 0.2 A/rps outweighs the steepest negative slope of the Stribeck

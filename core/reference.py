@@ -179,12 +179,16 @@ class Table(_Reference):
     table: np.ndarray
     dt_s: float
     name: str = "table"
+    period_s: float | None = None
+    """[s]: the table repeats this period (the tracking cycle of the RMS criterion); None: not periodic"""
 
     def __post_init__(self) -> None:
         tab = np.ascontiguousarray(self.table, dtype=float)
         if tab.ndim != 2 or tab.shape[0] != 3 or tab.shape[1] < 1 or not np.isfinite(tab).all():
             raise ParameterError("a tabulated reference is a finite 3 x N array")
         object.__setattr__(self, "table", tab)
+        if self.period_s is not None and not (math.isfinite(self.period_s) and self.period_s > 0):
+            raise ParameterError(f"a table's period_s must be > 0, got {self.period_s!r}")
 
     @property
     def duration_s(self) -> float:
@@ -196,6 +200,19 @@ class Table(_Reference):
     def sample(self, t_s):
         j = np.clip(np.round(np.asarray(t_s, dtype=float) / self.dt_s).astype(int), 0, self.table.shape[1] - 1)
         return self.table[0, j], self.table[1, j], self.table[2, j]
+
+
+def sum_of_sines(terms: tuple[tuple[float, float], ...], duration_s: float, dt_s: float, name: str) -> Table:
+    """omega_d = sum of a_i sin(f_i t) over ``terms`` ((a_i [rps], f_i [rad/s]), ...), tabulated at
+    ``dt_s`` [s] for ``duration_s`` [s], its derivative and angle analytic. Periodic with the
+    period of the lowest frequency when the others are whole multiples of it."""
+    t = np.arange(max(1, math.ceil(duration_s / dt_s) + 1)) * dt_s
+    tab = np.zeros((3, t.size))
+    for a, f in terms:
+        tab += np.array([a * np.sin(f * t), a * f * np.cos(f * t), (a / f) * (1.0 - np.cos(f * t))])
+    f0 = min(f for _, f in terms)
+    periodic = all(abs(f / f0 - round(f / f0)) < 1e-12 for _, f in terms)
+    return Table(tab, dt_s, name, 2.0 * math.pi / f0 if periodic else None)
 
 
 def kernel_table(reference) -> np.ndarray:

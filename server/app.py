@@ -46,6 +46,10 @@ log = logging.getLogger("stribeck.api")
 
 MAX_BODY_BYTES = 64 * 1024
 MAX_WS_MESSAGE_BYTES = 64 * 1024
+MAX_FRAME_BLOCKS = 256
+"""the newest blocks one frame covers at most (1.3 s at x1; a frame at 30 Hz holds about 7): a
+client whose frames fell behind (a starved event loop) skips to the newest, counted in
+``lost_blocks``, instead of merging thousands of blocks per frame and falling further behind"""
 CLIENT_QUEUE_FRAMES = 8
 SEND_TIMEOUT_S = 10.0
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
@@ -224,7 +228,22 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         "/api/params", dependencies=auth, summary="Partial update; a value that fails validation changes nothing"
     )
     async def patch_params(request: Request, patch: cm.ParamsPatch) -> dict:
+        controller = patch.controller or request.app.state.hub.state().get("params", {}).get("controller")
+        why = cm.adaptation_refusal(patch.adaptation, controller)
+        if why:  # the loop refuses it too (a race with another client's change: 409)
+            raise HTTPException(422, why)
         return await run(request, patch)
+
+    @app.post(
+        "/api/adaptation/reset",
+        dependencies=auth,
+        summary="nfl_adaptive's output weights back to the network's W2 (422 with another controller)",
+    )
+    async def reset_adaptation(request: Request) -> dict:
+        controller = request.app.state.hub.state().get("params", {}).get("controller")
+        if controller != "nfl_adaptive":
+            raise HTTPException(422, f"adaptation runs in the controller nfl_adaptive, not {controller}")
+        return await run(request, cm.ResetAdaptationOp(op="reset_adaptation"))
 
     @app.post("/api/mode", dependencies=auth, summary="idle, identify, train or track")
     async def post_mode(request: Request, req: cm.ModeRequest) -> dict:
@@ -497,8 +516,8 @@ def create_app(cfg: ServeConfig) -> FastAPI:
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(wake.wait(), 1.0 / rate)
                 wake.clear()
-                first = seq
-                blocks, lost = hub.since(seq)
+                blocks, lost = hub.since(seq, newest=MAX_FRAME_BLOCKS)
+                first = blocks[0][0] - 1 if blocks else seq
                 if blocks:
                     seq = blocks[-1][0]
                 stats.blocks_lost += lost

@@ -28,18 +28,23 @@ def _gains_model(controller: str) -> type[Strict]:
         name: (float | None, Field(None, ge=lo, le=hi, description=f"[{GAIN_UNITS[controller][name]}] in [{lo}, {hi}]"))
         for name, (lo, hi) in GAIN_RANGES[controller].items()
     }
-    return create_model(f"{controller.upper()}GainsPatch", __base__=Strict, **fields)
+    name = {"nfl_adaptive": "NFLAdaptive", "lugre": "LuGre"}.get(controller, controller.upper())
+    return create_model(f"{name}GainsPatch", __base__=Strict, **fields)  # the name of its variable: pickled
 
 
 PIDGainsPatch = _gains_model("pid")
 PIGainsPatch = _gains_model("pi")
 NFLGainsPatch = _gains_model("nfl")
+NFLAdaptiveGainsPatch = _gains_model("nfl_adaptive")
+LuGreGainsPatch = _gains_model("lugre")
 
 
 class GainsPatch(Strict):
     pid: PIDGainsPatch | None = None  # type: ignore[valid-type]
     pi: PIGainsPatch | None = None  # type: ignore[valid-type]
     nfl: NFLGainsPatch | None = None  # type: ignore[valid-type]
+    nfl_adaptive: NFLAdaptiveGainsPatch | None = None  # type: ignore[valid-type]
+    lugre: LuGreGainsPatch | None = None  # type: ignore[valid-type]
 
 
 W1_LIMIT, W2_LIMIT = W1_LIMIT_PER_RPS, W2_LIMIT_A
@@ -88,6 +93,36 @@ class NetworkPatch(Strict):
         | None
     ) = None
     items: Annotated[list[WeightItem], Field(min_length=1, max_length=12)] | None = None
+
+
+W2Triple = Annotated[list[W2Value], Field(min_length=3, max_length=3)]
+
+
+class AdaptationPatch(Strict):
+    """``nfl_adaptive``'s adaptation (RLS on the output weights W2, ``core.control.adaptive``).
+    ``enabled`` is on only with the controller nfl_adaptive: choosing it switches adaptation on,
+    leaving it switches it off, and asking for it with another controller is refused (422)."""
+
+    enabled: bool | None = Field(None, description="adapt while tracking; off: the weights stay as adapted")
+    forgetting: float | None = Field(None, gt=0.0, le=1.0, description="forgetting factor lambda, 0 < lambda <= 1")
+    W2_min_A: W2Triple | None = Field(None, description="lower bounds of the adapted W2 [A]")
+    W2_max_A: W2Triple | None = Field(None, description="upper bounds of the adapted W2 [A]")
+    deadband_rps: float | None = Field(None, ge=0.0, le=10.0, description="no adaptation below this |omega| [rps]")
+    W2_A: W2Triple | None = Field(
+        None, description="the adapted output weights [A]: adaptation goes on from these (a saved set's)"
+    )
+
+
+def adaptation_refusal(adaptation: AdaptationPatch | None, controller: str | None) -> str | None:
+    """Why asking ``adaptation`` of ``controller`` (the one after the patch) is refused, or None."""
+    if adaptation is None or controller == "nfl_adaptive":
+        return None
+    if adaptation.enabled:
+        return (
+            f"adaptation runs in the controller nfl_adaptive, not {controller}: "
+            'choose it (PATCH {"controller": "nfl_adaptive"}) and adaptation is on'
+        )
+    return None
 
 
 class PaperRef(Strict):
@@ -154,6 +189,15 @@ class ParamsPatch(Strict):
     )
     limits: LimitsPatch | None = None
     rig: RigPatch | None = Field(None, description="switch the simulated rig, live")
+    adaptation: AdaptationPatch | None = Field(None, description="nfl_adaptive's adaptation")
+
+    @model_validator(mode="after")
+    def _adapt_nfl_only(self):
+        if self.controller is not None:  # a controller in the same patch: refused here already (422)
+            why = adaptation_refusal(self.adaptation, self.controller)
+            if why:
+                raise ValueError(why)
+        return self
 
 
 class ModeRequest(Strict):
@@ -186,6 +230,12 @@ class AckTripOp(Strict):
     """Acknowledge a trip: its banner goes; the rig stays idle."""
 
     op: Literal["ack_trip"]
+
+
+class ResetAdaptationOp(Strict):
+    """nfl_adaptive's weights back to the network's W2, its covariance to P0*I."""
+
+    op: Literal["reset_adaptation"]
 
 
 class LoadParamsetOp(Strict):
@@ -255,7 +305,16 @@ class CancelCaptureOp(Strict):
 
 
 Command = Annotated[
-    ParamsOp | ModeOp | StopOp | HomeOp | AckTripOp | ApplyTrainingOp | LoadParamsetOp | ArmCaptureOp | CancelCaptureOp,
+    ParamsOp
+    | ModeOp
+    | StopOp
+    | HomeOp
+    | AckTripOp
+    | ApplyTrainingOp
+    | LoadParamsetOp
+    | ArmCaptureOp
+    | CancelCaptureOp
+    | ResetAdaptationOp,
     Field(discriminator="op"),
 ]
 

@@ -10,6 +10,7 @@ thread-safe (e.g. ``asyncio_loop.call_soon_threadsafe``).
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -20,6 +21,22 @@ from core.trace import Trace
 
 LATENESS_RING = 1 << 16
 """blocks whose lateness the hub keeps for :meth:`Hub.lateness` (5.5 min at x1)"""
+STEAL_BEFORE_BLOCKS = 2
+"""blocks before one that saw steal that count as hit by it: /proc/stat counts steal in 10 ms
+ticks, at the next tick of the CPU it hit"""
+STEAL_AFTER_BLOCKS = 10
+"""blocks after one that saw steal that count as hit by it: after 40 ms taken, the loop catches
+up over the next blocks (about 4.5 ms a block at x1), each of them late by what is left"""
+
+
+def _near(stolen: np.ndarray) -> np.ndarray:
+    """Which blocks a steal may have made late: those from STEAL_AFTER_BLOCKS after a block
+    that saw steal to STEAL_BEFORE_BLOCKS before it."""
+    c = np.concatenate(([0], np.cumsum(stolen)))
+    k = np.arange(stolen.size)
+    hi = np.minimum(k + STEAL_BEFORE_BLOCKS + 1, stolen.size)
+    lo = np.maximum(k - STEAL_AFTER_BLOCKS, 0)
+    return c[hi] - c[lo] > 0
 
 
 class Hub:
@@ -31,6 +48,7 @@ class Hub:
         self._listeners: list[Callable[[], None]] = []
         self._artifacts: dict = {}
         self._lat = np.zeros(LATENESS_RING)  # lateness of each block [s], a ring
+        self._steal = np.zeros(LATENESS_RING)  # CPU time the hypervisor took during each block [s]
         self._lat_n = 0  # blocks recorded so far
 
     def publish(self, trace: Trace, state: dict) -> int:
@@ -71,23 +89,30 @@ class Hub:
         with self._lock:
             return self._state
 
-    def since(self, seq: int) -> tuple[list[tuple[int, Trace]], int]:
-        """Blocks after ``seq`` as (seq, trace) pairs, and how many were lost because the ring
-        moved on before they were read."""
+    def since(self, seq: int, newest: int | None = None) -> tuple[list[tuple[int, Trace]], int]:
+        """Blocks after ``seq`` as (seq, trace) pairs, at most the ``newest`` of them, and how
+        many were lost: the ring moved on before they were read, or they were older than the
+        ``newest`` (a reader that fell behind catches up at once, its work bounded)."""
         with self._lock:
             if not self._blocks:
                 return [], 0
             first = self._blocks[0][0]
             lost = max(0, first - seq - 1)
-            start = max(seq + 1, first) - first
-            return list(self._blocks)[start:], lost
+            n = len(self._blocks) - (max(seq + 1, first) - first)
+            take = n if newest is None else max(0, min(n, newest))
+            out = list(itertools.islice(reversed(self._blocks), take))
+        out.reverse()
+        return out, lost + n - take
 
-    def record_lateness(self, late_s: Iterable[float]) -> None:
-        """The lateness of the blocks just paced [s] (the loop's own view, or its child's)."""
+    def record_lateness(self, late_s: Iterable[float], steal_s: Iterable[float] | None = None) -> None:
+        """The lateness of the blocks just paced [s] (the loop's own view, or its child's), and the
+        CPU time the hypervisor took from the machine during each [s] (0 where not given)."""
         v = np.fromiter(late_s, float)
+        st = np.zeros(v.size) if steal_s is None else np.fromiter(steal_s, float, count=v.size)
         with self._lock:
             i = np.arange(self._lat_n, self._lat_n + v.size) % LATENESS_RING
             self._lat[i] = v
+            self._steal[i] = st
             self._lat_n += v.size
 
     def lateness(self, blocks: int) -> dict:
@@ -97,9 +122,13 @@ class Hub:
             n = min(blocks, self._lat_n, LATENESS_RING)
             i = np.arange(self._lat_n - n, self._lat_n) % LATENESS_RING
             v = self._lat[i] * 1e3
+            steal = self._steal[i]
+        stolen = steal > 0
         if n == 0:
             return {"blocks": 0}
         p50, p99, p999 = np.percentile(v, (50, 99, 99.9))
+        near = _near(stolen)
+        clear = v[~near]
         return {
             "blocks": int(n),
             "p50_ms": float(p50),
@@ -108,6 +137,10 @@ class Hub:
             "max_ms": float(v.max()),
             "over_2_ms": int((v > 2.0).sum()),
             "over_10_ms": int((v > 10.0).sum()),
+            "steal_ms": float(steal.sum() * 1e3),
+            "blocks_near_steal": int(near.sum()),
+            "max_ms_without_steal": float(clear.max()) if clear.size else None,
+            "over_10_ms_without_steal": int((clear > 10.0).sum()),
         }
 
     def set_artifact(self, name: str, value) -> None:

@@ -9,30 +9,55 @@ from functools import lru_cache
 
 import numpy as np
 
-from core.control import NFLGains, PIDGains, PIGains
+from core.control import LuGreGains, NFLAdaptiveGains, NFLGains, PIDGains, PIGains
 from core.errors import ParameterError
 from core.network.model import PAPER_WEIGHTS, make_weights
-from core.params import GAIN_SETS, IDENTIFY_PI_GAINS, TRIP_LIMITS, NetworkWeights, TripLimits
+from core.params import (
+    ADAPTATION,
+    GAIN_SETS,
+    IDENTIFY_PI_GAINS,
+    TRIP_LIMITS,
+    AdaptationSettings,
+    NetworkWeights,
+    TripLimits,
+)
 from core.reference import make_reference
 from core.standin import make_effect
 from core.standin.scenarios import build_standin
-from server.commands import ParamsPatch
+from server.commands import ParamsPatch, adaptation_refusal
 
 
 def _default_gains() -> dict:
-    return {"pid": GAIN_SETS["sim"]["pid"], "pi": IDENTIFY_PI_GAINS, "nfl": GAIN_SETS["sim"]["nfl"]}
+    sim = GAIN_SETS["sim"]
+    return {
+        "pid": sim["pid"],
+        "pi": IDENTIFY_PI_GAINS,
+        "nfl": sim["nfl"],
+        "nfl_adaptive": sim["nfl_adaptive"],
+        "lugre": sim["lugre"],
+    }
+
+
+ADAPTATION_OFF = replace(ADAPTATION, enabled=False)
+"""the server starts with the NFL: adaptation off until nfl_adaptive is chosen"""
 
 
 @dataclass(frozen=True)
 class LiveSettings:
     controller: str = "nfl"
-    gains: dict[str, PIDGains | PIGains | NFLGains] = field(default_factory=_default_gains)
+    gains: dict[str, PIDGains | PIGains | NFLGains | NFLAdaptiveGains | LuGreGains] = field(
+        default_factory=_default_gains
+    )
     weights: NetworkWeights = PAPER_WEIGHTS
     reference_doc: dict = field(default_factory=lambda: {"kind": "paper"})
     speed: str = "1"
     u_ref_A: float = 0.0
     limits: TripLimits = TRIP_LIMITS
     rig_doc: dict = field(default_factory=lambda: {"fidelity": "nominal"})
+    adaptation: AdaptationSettings = ADAPTATION_OFF
+    """nfl_adaptive's adaptation; ``enabled`` only while nfl_adaptive is the controller"""
+    adapted_W2_A: tuple | None = None
+    """the weights nfl_adaptive goes on from [A] (the last adapted, or a set's); None: the network's W2"""
 
     @property
     def standin(self):
@@ -73,9 +98,25 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
     out = {}
     if p.controller is not None:
         out["controller"] = p.controller
+    controller = out.get("controller", s.controller)
+    why = adaptation_refusal(p.adaptation, controller)
+    if why:
+        raise ParameterError(why)
+    a = s.adaptation
+    if controller != s.controller:  # the switch belongs to nfl_adaptive: on with it, off without
+        a = replace(a, enabled=controller == "nfl_adaptive")
+    if p.adaptation is not None:
+        pa = p.adaptation
+        upd = {k: getattr(pa, k) for k in ("enabled", "forgetting", "deadband_rps") if getattr(pa, k) is not None}
+        upd |= {k: tuple(getattr(pa, k)) for k in ("W2_min_A", "W2_max_A") if getattr(pa, k) is not None}
+        a = replace(a, **upd)  # validates (bounds in order)
+        if pa.W2_A is not None:
+            out["adapted_W2_A"] = tuple(pa.W2_A)
+    if a != s.adaptation:
+        out["adaptation"] = a
     if p.gains is not None:
         gains = dict(s.gains)
-        for name in ("pid", "pi", "nfl"):
+        for name in ("pid", "pi", "nfl", "nfl_adaptive", "lugre"):
             part = getattr(p.gains, name)
             if part is not None:
                 gains[name] = _set(gains[name], part.model_dump())
@@ -91,6 +132,8 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
         for it in n.items or ():
             arrays[it.which][(it.row,) if it.col is None else (it.row, it.col)] = it.value
         out["weights"] = make_weights(arrays["W1"], arrays["W2"], arrays["mask"])
+        if not np.array_equal(out["weights"].W2, w.W2) and (p.adaptation is None or p.adaptation.W2_A is None):
+            out["adapted_W2_A"] = None  # a new network: nfl_adaptive goes on from its W2
     if p.reference is not None:
         out["reference_doc"] = p.reference.model_dump()
         _ = replace(s, reference_doc=out["reference_doc"]).reference  # builds it: validates
@@ -121,4 +164,12 @@ def settings_doc(s: LiveSettings) -> dict:
         "u_ref_A": s.u_ref_A,
         "limits": {f.name: getattr(s.limits, f.name) for f in fields(s.limits)},
         "rig": dict(s.rig_doc),
+        "adaptation": {
+            "enabled": s.adaptation.enabled,
+            "forgetting": s.adaptation.forgetting,
+            "W2_min_A": list(s.adaptation.W2_min_A),
+            "W2_max_A": list(s.adaptation.W2_max_A),
+            "deadband_rps": s.adaptation.deadband_rps,
+            "W2_A": list(s.adapted_W2_A) if s.adapted_W2_A is not None else s.weights.W2.tolist(),
+        },
     }

@@ -60,8 +60,9 @@ class _ChildHub:
     def __init__(self) -> None:
         self.items: deque = deque()
         self.wake = threading.Event()
-        self.lateness: deque[float] = deque()
-        """each block's lateness [s], shipped with the next message (never dropped)"""
+        self.lateness: deque[tuple[float, float]] = deque()
+        """each block's lateness and the steal during it [s], shipped with the next message (never
+        dropped)"""
         self.blocks_dropped = 0
         """blocks never shown in this process's consumers [count] (the loop thread counts those it
         drops, the sender those it leaves out of a message; each under the interpreter lock)"""
@@ -77,8 +78,8 @@ class _ChildHub:
     def notify_command(self) -> None:  # the parent notifies its own listeners on each answer
         pass
 
-    def record_lateness(self, late_s) -> None:
-        self.lateness.extend(late_s)
+    def record_lateness(self, late_s, steal_s) -> None:
+        self.lateness.extend(zip(late_s, steal_s, strict=True))
 
     def set_artifact(self, name: str, value) -> None:
         self.items.append(("artifact", name, value))
@@ -114,7 +115,7 @@ def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
             last_state = state
         late = [hub.lateness.popleft() for _ in range(len(hub.lateness))]
         if late:
-            msg.append(("lateness", late))
+            msg.append(("lateness", [a for a, _ in late], [b for _, b in late]))
         if msg:
             try:
                 out.send(msg)
@@ -260,7 +261,7 @@ class LoopProcess:
                         self._not_shown = not_shown
                     self.hub.publish(tr, self._state)
                 elif kind == "lateness":
-                    self.hub.record_lateness(item[1])
+                    self.hub.record_lateness(item[1], item[2])
                 elif kind == "artifact":
                     self.hub.set_artifact(item[1], item[2])
                 elif kind == "answer":

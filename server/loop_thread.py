@@ -15,8 +15,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import gc
 import logging
-import os
 import queue
+import resource
 import threading
 import time
 from collections import deque
@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.control import vectors as V
 from core.errors import StribeckError
 from core.experiments.cycles import CycleRms
 from core.experiments.home import home_procedure
@@ -41,7 +42,7 @@ from server.capture import CaptureEngine
 from server.hub import Hub
 from server.live import LiveSettings, apply_patch, settings_doc
 from server.paramsets import flatten
-from server.procstat import RT_PRIORITY, freeze_heap, name_thread, set_realtime
+from server.procstat import RT_PRIORITY, SchedClock, StealClock, freeze_heap, name_thread, set_realtime
 
 log = logging.getLogger("stribeck.loop")
 
@@ -62,9 +63,14 @@ LATENESS_WINDOW = 2000
 STALL_S = 0.25
 """a block this late [s] is a stall: an event, and the loop goes on from now without catching up"""
 LATE_BLOCK_S = 0.01
-"""a block later than this [s] (and not a stall) is an event ``late_block`` that says where its
-time went: computing (``cpu_ms``), runnable but waiting for a CPU (``cpu_wait_ms``, the
-thread's schedstat), or neither (``other_ms``: the interpreter lock, a page fault, I/O)"""
+"""a block later by more than this [s] than the one before it (and not a stall; the blocks that
+then catch up are no events) is an event ``late_block`` that says where its time went:
+computing (``cpu_ms``), runnable but waiting for a CPU (``cpu_wait_ms``, the thread's
+schedstat), or neither (``other_ms``: the interpreter lock, a page fault, I/O); with the
+thread's counts over the block (getrusage): ``sleeps`` (voluntary context switches: 1 is the
+pacing wait alone, more is a wait on a lock), ``preempted``, ``page_faults``, ``disk_faults``;
+and ``steal_ms``, the time the hypervisor took from the machine's CPUs meanwhile (in a virtual
+machine: all of this machine's late blocks of 14-36 ms came with it; see the README)"""
 LATENESS_EVERY_S = 0.2
 """the lateness percentiles in the state are this fresh [s]"""
 
@@ -123,6 +129,7 @@ class LoopThread(threading.Thread):
         self._cycles: CycleRms | None = None
         self._runs = {"follow": 0, "sat": 0}
         self._lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)
+        self._prev_late = 0.0  # the last block's lateness [s]
         self._rate: deque[tuple[float, float]] = deque(maxlen=400)  # (wall [s], sim [s])
         self._anchor: tuple[float, float] | None = None
         self.cpu_s = 0.0
@@ -167,10 +174,11 @@ class LoopThread(threading.Thread):
         freeze_heap()
         frozen = False
         cpu0 = time.thread_time()
-        self._sched = _SchedClock()
+        self._sched = SchedClock()
+        self._steal = StealClock()
         while not self._stop_event.is_set():
             start = time.perf_counter()
-            self._block0 = (time.thread_time(), self._sched.run_delay_s())
+            self._block0 = (time.thread_time(), self._sched.read_s(), resource.getrusage(resource.RUSAGE_THREAD))
             done: list = []
             try:
                 done = self._apply_commands()
@@ -207,6 +215,7 @@ class LoopThread(threading.Thread):
             self._pace(start)
         self._drain_commands()
         self._sched.close()
+        self._steal.close()
 
     def _pace(self, start: float) -> None:
         speed = self.s.speed_factor
@@ -218,6 +227,7 @@ class LoopThread(threading.Thread):
         if speed is None:
             self._anchor = None
             self._lateness.append(0.0)
+            self.hub.record_lateness((0.0,), (self._steal.delta_s(),))
             time.sleep(0)  # let the API threads have the interpreter
             return
         if self._anchor is None:
@@ -227,21 +237,25 @@ class LoopThread(threading.Thread):
         if deadline > now:
             self._stop_event.wait(deadline - now)
         late = time.perf_counter() - deadline
-        if LATE_BLOCK_S < late <= STALL_S and self.blocks > 1:
-            self._late_block(start, now, deadline, late)
+        stolen = self._steal.delta_s()  # since the last wake: this block and its wait
+        # an event for the block that made the loop late, not for each that catches up after it
+        if late - self._prev_late > LATE_BLOCK_S and late <= STALL_S and self.blocks > 1:
+            self._late_block(start, now, deadline, late, stolen)
+        self._prev_late = max(0.0, late)
         self._lateness.append(max(0.0, late))
-        self.hub.record_lateness((max(0.0, late),))
+        self.hub.record_lateness((max(0.0, late),), (stolen,))
         if late > STALL_S:  # fell far behind (stopped, swapped out): a new time base, no sprint
             self._anchor = None
             if self.blocks > 1:  # the first block loads the compiled loop: slow, not a stall
                 self._event("stall", length_s=round(late, 3))
                 log.warning("the loop stalled for %.3f s; it goes on at real time from now", late)
 
-    def _late_block(self, start: float, now: float, deadline: float, late: float) -> None:
-        cpu0, wait0 = self._block0
+    def _late_block(self, start: float, now: float, deadline: float, late: float, stolen: float) -> None:
+        cpu0, wait0, ru0 = self._block0
         wall = time.perf_counter() - start
         cpu = time.thread_time() - cpu0
-        wait = self._sched.run_delay_s() - wait0
+        wait = self._sched.read_s() - wait0
+        ru = resource.getrusage(resource.RUSAGE_THREAD)
         slept = max(0.0, deadline - now)
         self._event(
             "late_block",
@@ -250,6 +264,11 @@ class LoopThread(threading.Thread):
             cpu_ms=round(cpu * 1e3, 2),
             cpu_wait_ms=round(wait * 1e3, 2),
             other_ms=round(max(0.0, wall - slept - cpu - wait) * 1e3, 2),
+            sleeps=ru.ru_nvcsw - ru0.ru_nvcsw,
+            preempted=ru.ru_nivcsw - ru0.ru_nivcsw,
+            page_faults=ru.ru_minflt - ru0.ru_minflt,
+            disk_faults=ru.ru_majflt - ru0.ru_majflt,
+            steal_ms=round(stolen * 1e3, 1),
         )
 
     def _block_steps(self) -> int:
@@ -269,7 +288,23 @@ class LoopThread(threading.Thread):
             rig=self.rig,
             friction=self.friction,
             standin=self.s.standin,
+            adaptation=self.s.adaptation,
+            adapted_W2_A=self.s.adapted_W2_A,
         )
+
+    def _bank_adapted(self) -> None:
+        """Keep nfl_adaptive's weights in the settings before its state is reset (stop, another
+        controller, a new Track): adaptation goes on from them; Reset restores the network's."""
+        if self.loop.config.controller == "nfl_adaptive":
+            self.s = replace(self.s, adapted_W2_A=tuple(float(v) for v in self.loop.adapted_W2_A))
+
+    def _params_doc(self) -> dict:
+        """The live settings with nfl_adaptive's weights as adapted now (a set saved from the
+        state keeps them)."""
+        doc = settings_doc(self.s)
+        if self.loop.config.controller == "nfl_adaptive":
+            doc["adaptation"]["W2_A"] = self.loop.adapted_W2_A.tolist()
+        return doc
 
     def _event(self, kind: str, **detail) -> None:
         e = {"t_s": round(self.loop.t_s, 6), "kind": kind, **detail}
@@ -364,6 +399,15 @@ class LoopThread(threading.Thread):
             except KeyError:
                 raise CommandError(f"no capture {cmd.id}") from None
             return {"id": cmd.id}
+        if isinstance(cmd, cm.ResetAdaptationOp):
+            if self.s.controller != "nfl_adaptive":
+                raise CommandError(f"adaptation runs in the controller nfl_adaptive, not {self.s.controller}")
+            self.s = replace(self.s, adapted_W2_A=None)
+            if self.loop.config.controller == "nfl_adaptive":
+                self.loop.configure(replace(self.loop.config, adapted_W2_A=None))
+                self.loop.reset_adaptation()
+            self._event("adaptation_reset", W2_A=self.s.weights.W2.tolist())
+            return {"W2_A": self.s.weights.W2.tolist()}
         if isinstance(cmd, cm.ApplyTrainingOp):
             if self.training is None:
                 raise CommandError("no training result to apply: train first")
@@ -382,6 +426,8 @@ class LoopThread(threading.Thread):
             self.loop.configure(replace(self.loop.config, standin=new.standin))
             self._event("rig", rig=new.rig_doc)
         if self.mode == "track" and self.activity is None:
+            if new.controller != old.controller:
+                self._bank_adapted()
             self.loop.configure(self._config(new.controller), reset_controller=new.controller != old.controller)
             if new.reference_doc != old.reference_doc:
                 self.loop.restart_reference()
@@ -407,6 +453,7 @@ class LoopThread(threading.Thread):
         elif req.mode == "train":
             self._start_training()
         elif req.mode == "track":
+            self._bank_adapted()
             self.loop.configure(self._config(self.s.controller), reset_controller=True)
             self.loop.restart_reference()
             self._cycles = None
@@ -440,6 +487,7 @@ class LoopThread(threading.Thread):
             self._mode_to = "idle"
         self.mode = "idle"
         self.activity = None
+        self._bank_adapted()
         self.loop.configure(self._config("open_loop", Constant(0.0)), reset_controller=True)
         self._runs = {"follow": 0, "sat": 0}
         if reason is not None:
@@ -621,7 +669,10 @@ class LoopThread(threading.Thread):
             "error": self.error,
             "identification": ident,
             "training": {k: v for k, v in tp.items() if k != "sse_per_epoch"},
-            "params": settings_doc(self.s),
+            "params": self._params_doc(),
+            "adaptation": {"W2_A": self.loop.adapted_W2_A.tolist(), "updates": int(self.loop.cs[V.S_UPDATES])}
+            if self.loop.config.controller == "nfl_adaptive"
+            else None,
             "captures": self.capture.snapshot(),
             "writer_restarts": self.capture.writer.restarts,
             "writer_pid": self.capture.writer.process.pid if self.capture.writer.process is not None else None,
@@ -629,27 +680,3 @@ class LoopThread(threading.Thread):
             "loop_scheduling": self.scheduling,
             **self.extra_state,
         }
-
-
-class _SchedClock:
-    """The calling thread's time runnable but waiting for a CPU [s] (Linux schedstat; 0 elsewhere),
-    read through a descriptor kept open: a read costs microseconds, on every block."""
-
-    def __init__(self) -> None:
-        try:
-            self._fd: int | None = os.open(f"/proc/self/task/{threading.get_native_id()}/schedstat", os.O_RDONLY)
-        except OSError:
-            self._fd = None
-
-    def run_delay_s(self) -> float:
-        if self._fd is None:
-            return 0.0
-        try:
-            return int(os.pread(self._fd, 64, 0).split()[1]) * 1e-9
-        except (OSError, IndexError, ValueError):
-            return 0.0
-
-    def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None

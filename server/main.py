@@ -4,7 +4,9 @@ Ctrl-C or SIGTERM stops uvicorn, whose lifespan stops the loop thread; the ports
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import os
+import signal
 import socket
 import sys
 from pathlib import Path
@@ -12,6 +14,7 @@ from pathlib import Path
 import uvicorn
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
+from server import procstat
 from server.app import ServeConfig, create_app
 
 WS_MAX_BYTES = 2 * 1024 * 1024
@@ -76,6 +79,9 @@ def serve(args, panel=None) -> int:
     # a short switch interval lets the loop thread take the interpreter back promptly
     # from the API's threads, keeping block lateness well under a millisecond
     sys.setswitchinterval(0.0005)
+    procstat.limit_arenas()  # before the server's threads start (see the README's soak)
+    if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` writes every thread's stack to stderr
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     token = args.token or os.environ.get("STRIBECK_TOKEN") or None
     cfg = ServeConfig(
         host=args.host,

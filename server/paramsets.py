@@ -22,7 +22,7 @@ NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 def _builtin(gain_set: str) -> dict:
     g = GAIN_SETS[gain_set]
     return {
-        "gains": {"pid": asdict(g["pid"]), "nfl": asdict(g["nfl"])},
+        "gains": {name: asdict(g[name]) for name in ("pid", "nfl", "nfl_adaptive", "lugre")},
         "network": {"W1": PAPER_WEIGHTS.W1.tolist(), "W2": PAPER_WEIGHTS.W2.tolist()},
     }
 

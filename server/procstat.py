@@ -5,11 +5,71 @@ loop's thread waiting for a CPU)."""
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
+import threading
 from pathlib import Path
 
 _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+
+class _Counter:
+    """A procfs counter read through a descriptor kept open: a read costs microseconds, so the
+    loop reads one on every block. Reads 0 where the file is missing (not Linux)."""
+
+    path = ""
+
+    def __init__(self, path: str | None = None) -> None:
+        try:
+            self._fd: int | None = os.open(path or self.path, os.O_RDONLY)
+        except OSError:
+            self._fd = None
+        self._last = self.read_s()
+
+    def _parse(self, head: bytes) -> float:
+        raise NotImplementedError
+
+    def read_s(self) -> float:
+        if self._fd is None:
+            return 0.0
+        try:
+            return self._parse(os.pread(self._fd, 128, 0))
+        except (OSError, IndexError, ValueError):
+            return 0.0
+
+    def delta_s(self) -> float:
+        """The counter's growth since the last call (or since it was opened) [s]."""
+        now = self.read_s()
+        d, self._last = now - self._last, now
+        return d
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+class SchedClock(_Counter):
+    """The calling thread's time runnable but waiting for a CPU [s] (its schedstat)."""
+
+    def __init__(self) -> None:
+        super().__init__(f"/proc/self/task/{threading.get_native_id()}/schedstat")
+
+    def _parse(self, head: bytes) -> float:
+        return int(head.split()[1]) * 1e-9
+
+
+class StealClock(_Counter):
+    """The time the hypervisor took this machine's CPUs away from it, summed over its CPUs [s]
+    (``steal`` in /proc/stat, in ticks of 10 ms; 0 on bare metal). A virtual machine's CPU that
+    the host does not run stops every thread on it, a real-time one too, and the guest's own
+    scheduler sees none of it: the thread was neither running nor waiting for a CPU."""
+
+    path = "/proc/stat"
+
+    def _parse(self, head: bytes) -> float:
+        return int(head.split(b"\n", 1)[0].split()[8]) * _TICK_S
 
 
 def tree(pid: int) -> list[int]:
@@ -58,12 +118,8 @@ def threads(pids: list[int]) -> dict[tuple[int, int], tuple[str, float, float]]:
 
 def name_thread(name: str) -> None:
     """Give the calling thread an OS name (``top -H``, py-spy and :func:`threads` show it)."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6").prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
-    except (OSError, AttributeError):
-        pass
+    with contextlib.suppress(AttributeError):  # no C library, or no prctl
+        _LIBC.prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
 
 
 RT_PRIORITY = 10
@@ -90,18 +146,32 @@ def set_realtime(priority: int | None) -> str:
     return f"real-time (SCHED_FIFO {priority})" if priority is not None else "normal"
 
 
-def _malloc_trim():
-    """glibc's ``malloc_trim``, or None where the C library has none (musl, macOS)."""
+def _libc():
+    """The C library, or None where it cannot be loaded."""
     import ctypes
     import ctypes.util
 
     try:
-        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
-    except (OSError, AttributeError):
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    except OSError:
         return None
 
 
-_TRIM = _malloc_trim()
+_LIBC = _libc()
+_TRIM = getattr(_LIBC, "malloc_trim", None)  # glibc's; not in musl or macOS
+_M_ARENA_MAX = -8
+"""mallopt's parameter for the most arenas (glibc's malloc.h)"""
+
+
+def limit_arenas(n: int = 2) -> bool:
+    """At most ``n`` glibc malloc arenas in this process from now on, and in the processes it
+    starts (``MALLOC_ARENA_MAX``, read when they start). By default glibc gives each thread that
+    contends for the heap an arena of its own, up to 8 per CPU, and memory freed in one is kept
+    mapped for that one: the server's pool threads (uvicorn's, viser's) spread a churn of
+    websocket frames over many. False where the C library has no ``mallopt``."""
+    os.environ.setdefault("MALLOC_ARENA_MAX", str(n))
+    mallopt = getattr(_LIBC, "mallopt", None)
+    return bool(mallopt is not None and mallopt(_M_ARENA_MAX, n))
 
 
 def trim_heap() -> bool:

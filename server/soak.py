@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import signal
 import tempfile
 import threading
 import time
@@ -20,6 +21,7 @@ import httpx
 import numpy as np
 from websockets.sync.client import connect
 
+from core.errors import StribeckError
 from server import procstat
 from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
 
@@ -97,6 +99,26 @@ def _browser(url: str, stop: threading.Event, ready: threading.Event) -> None:
         ctx.close()
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+@contextlib.contextmanager
+def _stacks_on_timeout(srv):
+    """A request of the soak that times out is a finding: the server writes every thread's
+    stack to its log (SIGUSR1, faulthandler) before the soak ends with the log's path."""
+    try:
+        yield
+    except httpx.TimeoutException as exc:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(srv.proc.pid, signal.SIGUSR1)
+        time.sleep(1.0)
+        raise StribeckError(
+            f"the server did not answer within the soak's timeout ({exc!r}); the stacks of its threads "
+            f"are in {srv.folder / 'server.log'}"
+        ) from exc
+
+
 def _diagnosable(folder: Path) -> str:
     """A stand-in recording with an effect, in the recordings folder, for the diagnosis jobs."""
     from core.recording.csv_io import write_csv
@@ -113,13 +135,15 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
     from core.errors import DataError
     from core.recording.mcap_io import read_recording
 
+    if threading.current_thread() is threading.main_thread():  # a SIGTERM stops the server too
+        signal.signal(signal.SIGTERM, _interrupt)
     rng = random.Random(seed)
     folder = Path(tempfile.mkdtemp(prefix="stribeck-soak-"))
     diag = _diagnosable(folder / "recordings")
     use_browser = browser and Path(CHROMIUM).exists()
     stop = threading.Event()
     http = httpx.Client(timeout=60)  # a loaded machine answers slowly; a slow answer is not the soak's end
-    with serve_process(panel=use_browser, folder=folder) as srv, http:
+    with serve_process(panel=use_browser, folder=folder) as srv, http, _stacks_on_timeout(srv):
         base = srv.base
         http.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
         ws_url = base.replace("http", "ws") + "/ws"
@@ -189,6 +213,8 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
                 "children": None if busy else len(children),
                 "lateness_p99_ms": lat.get("p99_ms"),
                 "lateness_max_ms": lat.get("max_ms"),
+                "lateness_max_without_steal_ms": lat.get("max_ms_without_steal"),
+                "host_steal_ms_per_s": lat.get("steal_ms", 0.0) / 60.0,
                 "diagnosis": diag_in_minute,
                 "captures": captures,
                 "unreadable": len(unreadable),
@@ -210,8 +236,9 @@ def _row(r: dict) -> str:
         f"minute {r['minute']:3d}: RSS {r['rss_mb']:.1f} MB, {r['fds']} fds (+{r['sockets']} sockets), "
         f"{r['threads']} threads, children "
         f"{kids} ({r['children_rss_mb']:.0f} MB); lateness p99 {r['lateness_p99_ms']:.2f} ms (max "
-        f"{r['lateness_max_ms']:.1f}){' with a diagnosis' if r['diagnosis'] else ''}; captures {r['captures']}, "
-        f"unreadable {r['unreadable']}, samples lost {r['samples_lost']}"
+        f"{r['lateness_max_ms']:.1f}, {_ms(r['lateness_max_without_steal_ms'])} away from the host's steal of "
+        f"{r['host_steal_ms_per_s']:.1f} ms/s){' with a diagnosis' if r['diagnosis'] else ''}; "
+        f"captures {r['captures']}, unreadable {r['unreadable']}, samples lost {r['samples_lost']}"
     )
 
 

@@ -46,8 +46,10 @@ class Served:
 
 @contextlib.contextmanager
 def serve_process(panel: bool = False, folder: Path | None = None, loop: str = "process") -> Iterator[Served]:
-    """Start the server, wait until it announces its ports, stop it with SIGTERM afterwards."""
+    """Start the server, wait until it announces its ports, stop it with SIGTERM afterwards. Its
+    log (stderr) goes to ``folder/server.log``."""
     folder = Path(folder or tempfile.mkdtemp())
+    folder.mkdir(parents=True, exist_ok=True)
     port = free_port()
     cmd = [
         sys.executable,
@@ -63,7 +65,8 @@ def serve_process(panel: bool = False, folder: Path | None = None, loop: str = "
     ]
     cmd += ["--panel-port", str(free_port())] if panel else ["--no-panel"]
     cmd += ["--loop", loop]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    log = open(folder / "server.log", "w")  # noqa: SIM115 (closed below, after the process)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
     try:
         api = panel_url = None
         while api is None or (panel and panel_url is None):  # viser prints a banner of its own too
@@ -84,3 +87,4 @@ def serve_process(panel: bool = False, folder: Path | None = None, loop: str = "
                 proc.kill()
                 proc.wait(10)
         proc.stdout.close()
+        log.close()

@@ -163,3 +163,23 @@ def test_hsm150_on_the_command_line_reads_as_text_and_writes_its_report(tmp_path
     assert (tmp_path / "rep" / "diagnosis.txt").read_text().startswith("dataset: HSM150")
     doc = json.loads(run("--json"))
     assert doc["dataset"].startswith("HSM150") and "report" not in doc
+
+
+@needs_emps
+def test_the_remainder_names_the_drive_compliance_and_halves_the_held_out_error(emps):
+    """What direction asymmetry leaves on EMPS, in named terms chosen on the estimation run
+    alone: first a force leading the acceleration by under a millisecond (the drive's
+    compliance, which the rigid model cannot hold), and together the terms take the pulse
+    run's force error below the 5.66 % that the rigid model reaches even refitted on it."""
+    rem = emps["remainder"]
+    assert rem["base"] == "direction_asymmetry"
+    first = rem["terms"][0]
+    assert first["term"] == "jerk" and first["variable"] == "acceleration"
+    lag_ms = 1e3 * first["coefficient"] / emps["nominal"]["M_kg"]
+    assert 0.2 < lag_ms < 3.0, first
+    assert first["heldout_force_error_with_it"] < rem["heldout_force_error_base"]
+    assert rem["heldout_force_error_base"] == pytest.approx(emps["validation"]["force_error_after"])
+    assert rem["heldout_force_error"] < 0.045  # the rigid model refitted on the pulse run: 0.0566
+    errors = [t["heldout_force_error_with_it"] for t in rem["terms"]]
+    assert errors[-1] == pytest.approx(rem["heldout_force_error"])
+    assert all(t["unit"] and t["text"] for t in rem["terms"])

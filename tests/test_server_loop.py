@@ -19,6 +19,7 @@ from serverutil import port_free, running_server, wait_state
 
 from core.errors import ParameterError
 from server.commands import WsMessage
+from server.hub import Hub
 from server.live import LiveSettings, apply_patch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -210,3 +211,39 @@ def test_a_block_kept_from_the_interpreter_lock_says_so(tmp_path):
     worst = max(late, key=lambda e: e["other_ms"])
     assert worst["other_ms"] > 10 and worst["other_ms"] > 0.5 * worst["late_ms"], (worst, held)
     assert worst["cpu_ms"] < 0.5 * worst["other_ms"], (worst, held)
+    # asleep twice: its pacing wait, then the wait for the lock (a stolen CPU leaves one)
+    assert worst["sleeps"] >= 2 and worst["steal_ms"] >= 0.0, (worst, held)
+
+
+def test_lateness_tells_blocks_near_a_steal_from_the_others():
+    """Blocks late because the hypervisor took the machine's CPUs (a steal seen in the block, or
+    the blocks after it that catch up) are counted apart; a late block far from any is not."""
+    hub = Hub()
+    late = [0.0001] * 100
+    late[40:44] = [0.035, 0.031, 0.026, 0.021]  # a steal of 35 ms at block 40, and the catching up
+    late[80] = 0.012  # late with no steal near
+    steal = [0.0] * 100
+    steal[41] = 0.03  # counted at the next tick
+    hub.record_lateness(late, steal)
+    lat = hub.lateness(100)
+    assert lat["max_ms"] == pytest.approx(35.0) and lat["over_10_ms"] == 5
+    assert lat["steal_ms"] == pytest.approx(30.0)
+    assert lat["max_ms_without_steal"] == pytest.approx(12.0) and lat["over_10_ms_without_steal"] == 1
+    assert lat["blocks_near_steal"] == 13
+
+
+def test_a_reader_far_behind_gets_the_newest_blocks_and_a_count_of_the_rest():
+    """Hub.since with ``newest``: the blocks a reader fell behind by are counted as lost, not
+    handed out (its work per frame stays bounded), and none is given twice."""
+    from core.trace import Trace
+
+    hub = Hub(max_blocks=100)
+    for k in range(150):
+        hub.publish(Trace({"t": np.array([k * 0.005])}), {})
+    blocks, lost = hub.since(0)
+    assert [s for s, _ in blocks] == list(range(51, 151)) and lost == 50  # the ring kept 100
+    blocks, lost = hub.since(0, newest=10)
+    assert [s for s, _ in blocks] == list(range(141, 151)) and lost == 140
+    blocks, lost = hub.since(145, newest=10)
+    assert [s for s, _ in blocks] == list(range(146, 151)) and lost == 0
+    assert hub.since(150, newest=10) == ([], 0)

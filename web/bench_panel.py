@@ -20,7 +20,7 @@ import httpx
 import numpy as np
 
 from server import procstat
-from server.bench import Probe, headless_steps_per_s, speed_max
+from server.bench import Probe, headless_steps_per_s, lateness_text, speed_max
 from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
 from web.inputs import QUIET_S
 
@@ -258,7 +258,7 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
     out["targets"] = TARGETS
     out["meets_targets"] = bool(
         a["lateness_p99_ms"] < TARGETS["lateness_p99_ms"]
-        and a["lateness_max_ms"] < TARGETS["lateness_max_ms"]
+        and a["lateness_max_without_steal_ms"] < TARGETS["lateness_max_ms"]
         and m["lateness_p99_ms"] < TARGETS["lateness_p99_animated_ms"]
         and one["lateness_p99_ms"] < TARGETS["lateness_p99_one_browser_ms"]
         and min(out[k]["page_update_hz_min"] for k in ("niced", "niced_animated", "one_browser"))
@@ -271,13 +271,14 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
 
 
 def _lat(p: dict) -> str:
-    return f"p50 {p['lateness_p50_ms']:.2f} / p99 {p['lateness_p99_ms']:.2f} / max {p['lateness_max_ms']:.1f} ms"
+    return lateness_text(p)
 
 
 def format_bench_panel(d: dict) -> str:
     lines = [
         f"panel at x1, NFL tracking, live plots shown; loop lateness over every block of each {d['seconds']:g} s phase "
-        "(targets: p99 < 2 ms and max < 10 ms with 3-D paused, p99 < 5 ms animated, p99 < 1 ms with one browser; "
+        "(targets: p99 < 2 ms and max < 10 ms away from steal with 3-D paused, p99 < 5 ms animated, "
+        "p99 < 1 ms with one browser; "
         ">= 20 page updates/s; page to page p50 < 100 ms, max < 300 ms)",
         f"  no browser: {_lat(d['no_browser'])}; server CPU {d['no_browser']['server_cpu_ms_per_s']:.0f} ms/s",
     ]

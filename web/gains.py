@@ -1,13 +1,30 @@
 """The Gains tab: one slider per gain of the chosen controller (typed values too; its track
-grows for values beyond it), and the paper's presets."""
+grows for values beyond it), the paper's presets, and nfl_adaptive's adaptation (switch,
+forgetting factor, dead band, bounds of the weights, reset, the weights as adapted now)."""
 
 from __future__ import annotations
 
-from core.control import GAIN_RANGES, GAIN_UNITS
-from web.context import Ctx
-from web.inputs import LiveInput
+import html
 
-GAIN_STEPS = {"kp": 1e-4, "ki": 1e-3, "kd": 1e-4, "n": 1.0, "kv": 1.0}
+from core.control import GAIN_RANGES, GAIN_UNITS
+from core.params import W2_LIMIT_A
+from server import commands as cm
+from web.context import Ctx
+from web.inputs import Html, LiveInput
+
+GAIN_STEPS = {
+    "kp": 1e-4,
+    "ki": 1e-3,
+    "kd": 1e-4,
+    "n": 1.0,
+    "kv": 1.0,
+    "sigma0": 0.1,
+    "sigma1": 1e-4,
+    "F_C": 1e-4,
+    "F_S": 1e-4,
+    "omega_s": 1e-3,
+    "F_v": 1e-5,
+}
 SLIDER_MAX = {
     ("pid", "kp"): 0.1,
     ("pid", "ki"): 1.0,
@@ -17,13 +34,41 @@ SLIDER_MAX = {
     ("pi", "ki"): 50.0,
     ("nfl", "kp"): 5000.0,
     ("nfl", "kv"): 2000.0,
+    ("nfl_adaptive", "kp"): 5000.0,
+    ("nfl_adaptive", "kv"): 2000.0,
+    ("lugre", "kp"): 5000.0,
+    ("lugre", "kv"): 2000.0,
+    ("lugre", "sigma0"): 200.0,
+    ("lugre", "sigma1"): 0.5,
+    ("lugre", "F_C"): 0.5,
+    ("lugre", "F_S"): 0.5,
+    ("lugre", "omega_s"): 2.0,
+    ("lugre", "F_v"): 0.01,
 }
 """where each slider's track ends at first (it grows to hold a value beyond, up to the
 server's range)"""
+NEURONS = ("Stribeck", "viscous", "sign")
+
+
+def adapted_html(st: dict) -> str:
+    """nfl_adaptive's output weights as adapted now, and how many updates made them."""
+    a = st.get("adaptation")
+    p = (st.get("params") or {}).get("adaptation") or {}
+    if a is None:
+        w, what = p.get("W2_A"), "(nfl_adaptive goes on from these)"
+    else:
+        w, what = a["W2_A"], f"after {a['updates']} updates"
+    cells = "".join(f"<td style='text-align:right'>{v:.5g}</td>" for v in (w or ()))
+    return (
+        "<div data-display='adapted-w2'><table><tr><th>W2 [A]</th>"
+        + "".join(f"<th>{n}</th>" for n in NEURONS)
+        + f"</tr><tr><td>adapted</td>{cells}</tr></table>{html.escape(what)}</div>"
+    )
 
 
 class GainsTab:
     def __init__(self, ctx: Ctx, gui) -> None:
+        self.ctx = ctx
         self.inputs: dict[tuple[str, str], LiveInput] = {}
         self.folders = {}
         for ctrl in GAIN_RANGES:
@@ -42,10 +87,67 @@ class GainsTab:
                         hint=f"[{lo:g}, {hi:g}] {unit}; type a value beyond the track to grow it",
                         submit=lambda client, v, c=ctrl, g=g: ctx.patch_error(client, gains={c: {g: v}}),
                     )
+        with gui.add_folder("Adaptation (nfl_adaptive)") as self.adapt_folder:
+            self.adapt_on = gui.add_checkbox("Adapt", True, hint="RLS on the output weights while tracking")
+            self.adapt_on.on_update(self._on_switch)
+            self.adapt: dict[str, LiveInput] = {
+                "forgetting": LiveInput(
+                    gui,
+                    "forgetting lambda [-]",
+                    lo=1e-6,
+                    hi=1.0,
+                    step=1e-5,
+                    decimals=6,
+                    what="forgetting",
+                    hint="0 < lambda <= 1; memory about 1e-4 s / (1 - lambda)",
+                    submit=lambda client, v: ctx.patch_error(client, adaptation={"forgetting": v}),
+                ),
+                "deadband_rps": LiveInput(
+                    gui,
+                    "dead band [rps]",
+                    lo=0.0,
+                    hi=10.0,
+                    step=0.01,
+                    what="deadband_rps",
+                    hint="no adaptation while |omega| is below this",
+                    submit=lambda client, v: ctx.patch_error(client, adaptation={"deadband_rps": v}),
+                ),
+            }
+            for side in ("min", "max"):
+                for i, n in enumerate(NEURONS):
+                    self.adapt[f"W2_{side}_A", i] = LiveInput(
+                        gui,
+                        f"W2 {side} {n} [A]",
+                        lo=-W2_LIMIT_A,
+                        hi=W2_LIMIT_A,
+                        step=1e-3,
+                        what=f"W2_{side}_A[{i}]",
+                        submit=lambda client, v, k=f"W2_{side}_A", i=i: self._send_bound(client, k, i, v),
+                    )
+            gui.add_button("Reset adaptation").on_click(
+                lambda e: ctx.send(e.client, cm.ResetAdaptationOp(op="reset_adaptation"))
+            )
+            self.adapted = Html(gui, adapted_html({}))
         with gui.add_folder("Presets"):
             for name in ("paper-sim", "paper-exp"):
                 gui.add_button(name).on_click(lambda e, n=name: ctx.load_set(e.client, n))
             gui.add_button("Reset to paper-sim").on_click(lambda e: ctx.load_set(e.client, "paper-sim"))
+        self._switch_shown: bool | None = None
+        self._adapted_shown = ""
+
+    def _on_switch(self, e) -> None:
+        if e.client is None:  # the sync thread showing the server's switch
+            return
+        if e.target.value != self.ctx.current("adaptation.enabled"):
+            self.ctx.patch(e.client, adaptation={"enabled": e.target.value})
+
+    def _send_bound(self, client, key: str, i: int, v: float) -> str | None:
+        """One bound, the other two as the server has them."""
+        now = list(self.ctx.current(f"adaptation.{key}") or ())
+        if len(now) != 3:
+            return "the server's bounds are not known yet"
+        now[i] = v
+        return self.ctx.patch_error(client, adaptation={key: now})
 
     def sync(self, st: dict) -> None:
         p = st.get("params")
@@ -55,3 +157,15 @@ class GainsTab:
             folder.visible = ctrl == p["controller"] or p["controller"] == "open_loop"
         for (ctrl, g), inp in self.inputs.items():
             inp.show(p["gains"][ctrl][g])
+        a = p.get("adaptation")
+        self.adapt_folder.visible = p["controller"] == "nfl_adaptive"
+        if a:
+            if self._switch_shown != a["enabled"]:
+                self._switch_shown = a["enabled"]
+                self.adapt_on.value = a["enabled"]
+            for key, inp in self.adapt.items():
+                inp.show(a[key[0]][key[1]] if isinstance(key, tuple) else a[key])
+        text = adapted_html(st)
+        if text != self._adapted_shown:  # only what changed goes to the browsers
+            self._adapted_shown = text
+            self.adapted.content = text

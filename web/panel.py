@@ -1,6 +1,6 @@
 """The COCKPIT panel, built with viser, one module per part (as nerfstudio's viewer is):
 the header (:mod:`web.header`), the tabs (:mod:`web.experiment`, :mod:`web.gains`,
-:mod:`web.network`, :mod:`web.trace`, :mod:`web.sets`, :mod:`web.diagnose`), the live plots
+:mod:`web.network`, :mod:`web.trace`, :mod:`web.sets`, :mod:`web.diagnose`, :mod:`web.sweeps`), the live plots
 (:mod:`web.liveplots`) and the 3-D rig (:mod:`web.scene`). Each builds its widgets from a
 shared :class:`web.context.Ctx` and, where it shows live values, has a ``sync(state)``.
 
@@ -24,6 +24,7 @@ import viser
 from server.diagnoses import Diagnoses
 from server.hub import Hub
 from server.procstat import name_thread
+from server.sweeps import SweepJobs
 from web.browsers import limit_browsers
 from web.context import Ctx
 from web.diagnose import DiagnoseTab
@@ -34,6 +35,7 @@ from web.liveplots import LivePlots
 from web.network import NetworkTab
 from web.scene import RigScene
 from web.sets import SetsTab
+from web.sweeps import SweepsTab
 from web.trace import TraceTab
 
 log = logging.getLogger("stribeck.panel")
@@ -42,6 +44,9 @@ MAIN_WIDTH_PX = 470
 """the control panel, docked right: the tabs fit one row"""
 SYNC_HZ = 30.0
 """the displays follow the loop at this rate [Hz] (the plots at a lower one: web.liveplots)"""
+PLOT_BLOCKS = 1024
+"""the newest blocks one sync reads at most: more than the live plots' window at x1 (1000 blocks
+of 5 ms), so a sync thread that fell behind catches up in one step of bounded work"""
 SCENE_EVERY = 3
 """the 3-D view moves at SYNC_HZ / SCENE_EVERY: every change re-renders it in every browser"""
 
@@ -99,9 +104,12 @@ class Panel:
             self.sets = SetsTab(self.ctx, gui)
         with tabs.add_tab("Diagnose"):
             self.diagnose = DiagnoseTab(self.ctx, gui, diagnoses)
+        self.sweep_jobs = SweepJobs(Path(recordings).parent / "sweeps")
+        with tabs.add_tab("Sweeps"):
+            self.sweeps = SweepsTab(self.ctx, gui, self.sweep_jobs)
         self.plots = LivePlots(gui)
         self.ctx.recordings_changed()
-        self._views = (self.header, self.experiment, self.gains, self.network, self.trace, self.diagnose)
+        self._views = (self.header, self.experiment, self.gains, self.network, self.trace, self.diagnose, self.sweeps)
         self._thread = threading.Thread(target=self._sync, name="stribeck-panel-sync", daemon=True)
         self._thread.start()
 
@@ -112,6 +120,7 @@ class Panel:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(5)
+        self.sweep_jobs.shutdown()
         self.ctx.close()
         self.server.stop()
 
@@ -131,7 +140,7 @@ class Panel:
         st = self.hub.state()
         if not st:
             return
-        blocks, _ = self.hub.since(self._seq)
+        blocks, _ = self.hub.since(self._seq, newest=PLOT_BLOCKS)
         if blocks:
             self._seq = blocks[-1][0]
         st = {**st, "browsers": len(self.server.get_clients())}

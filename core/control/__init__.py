@@ -1,13 +1,24 @@
 """Controllers: one file each, a gains dataclass plus a pure compiled step.
 
-Kinds (the names of ``shared/RIG.md``): ``open_loop``, ``pi``, ``pid``, ``nfl``.
+Kinds (the names of ``shared/RIG.md``): ``open_loop``, ``pi``, ``pid``, ``nfl``, and beyond the
+paper ``nfl_adaptive`` (:mod:`core.control.adaptive`) and ``lugre`` (:mod:`core.control.lugre`).
 Each step is a function of explicit state; the state lives with the caller
 (:class:`core.loop.ClosedLoop`), never inside the controller.
 """
 
-from core.control.gains import GAIN_RANGES, GAIN_UNITS, NFLGains, PIDGains, PIGains
+from core.control.gains import GAIN_RANGES, GAIN_UNITS, LuGreGains, NFLAdaptiveGains, NFLGains, PIDGains, PIGains
 
-CONTROLLERS = ("open_loop", "pi", "pid", "nfl")
+CONTROLLERS = ("open_loop", "pi", "pid", "nfl", "nfl_adaptive", "lugre")
 KIND = {name: i for i, name in enumerate(CONTROLLERS)}
 
-__all__ = ["CONTROLLERS", "GAIN_RANGES", "GAIN_UNITS", "KIND", "NFLGains", "PIDGains", "PIGains"]
+__all__ = [
+    "CONTROLLERS",
+    "GAIN_RANGES",
+    "GAIN_UNITS",
+    "KIND",
+    "LuGreGains",
+    "NFLAdaptiveGains",
+    "NFLGains",
+    "PIDGains",
+    "PIGains",
+]

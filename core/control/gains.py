@@ -12,12 +12,34 @@ GAIN_RANGES: dict[str, dict[str, tuple[float, float]]] = {
     "pid": {"kp": (0.0, 10.0), "ki": (0.0, 1000.0), "kd": (0.0, 1.0), "n": (1.0, 10000.0)},
     "pi": {"kp": (0.0, 10.0), "ki": (0.0, 1000.0)},
     "nfl": {"kp": (0.0, 1e6), "kv": (0.0, 1e5)},
+    "nfl_adaptive": {"kp": (0.0, 1e6), "kv": (0.0, 1e5)},
+    "lugre": {
+        "kp": (0.0, 1e6),
+        "kv": (0.0, 1e5),
+        "sigma0": (0.1, 1e4),
+        "sigma1": (0.0, 10.0),
+        "F_C": (0.0, 1.5),
+        "F_S": (0.001, 1.5),
+        "omega_s": (0.001, 10.0),
+        "F_v": (0.0, 0.1),
+    },
 }
 
 GAIN_UNITS: dict[str, dict[str, str]] = {
     "pid": {"kp": "A/rps", "ki": "A/rev", "kd": "A*s/rps", "n": "rad/s"},
     "pi": {"kp": "A/rps", "ki": "A/rev"},
     "nfl": {"kp": "1/s^2", "kv": "1/s"},
+    "nfl_adaptive": {"kp": "1/s^2", "kv": "1/s"},
+    "lugre": {
+        "kp": "1/s^2",
+        "kv": "1/s",
+        "sigma0": "A/rev",
+        "sigma1": "A/rps",
+        "F_C": "A",
+        "F_S": "A",
+        "omega_s": "rps",
+        "F_v": "A/rps",
+    },
 }
 
 
@@ -69,3 +91,29 @@ class NFLGains(_Gains):
     """position gain [1/s^2]"""
     kv: float
     """velocity gain [1/s]"""
+
+
+@dataclass(frozen=True)
+class NFLAdaptiveGains(NFLGains):
+    """The NFL's outer loop of ``nfl_adaptive`` (its adaptation: :class:`core.params.AdaptationSettings`)."""
+
+    controller = "nfl_adaptive"
+
+
+@dataclass(frozen=True)
+class LuGreGains(NFLGains):
+    """``lugre``: the NFL's outer loop with a LuGre observer for F_hat (:mod:`core.control.lugre`)."""
+
+    controller = "lugre"
+    sigma0: float = 40.0
+    """bristle stiffness [A/rev]"""
+    sigma1: float = 0.072
+    """bristle damping at rest [A/rps]"""
+    F_C: float = 0.092
+    """Coulomb level [A]"""
+    F_S: float = 0.110
+    """static level [A]"""
+    omega_s: float = 0.32
+    """Stribeck velocity [rps]"""
+    F_v: float = 0.00123
+    """viscous coefficient [A/rps]"""

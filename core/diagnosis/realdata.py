@@ -393,6 +393,141 @@ def fit_emps_effects(est) -> list[tuple[LinearFit, str]]:
     return out
 
 
+# ---------------------------------------------------------------------------------------------
+# the remainder: what the found effect leaves, in named physical terms
+
+REMAINDER_SPLIT = 0.7
+"""the remainder's terms are chosen on this first part of the estimation run, their number on
+the rest of it; the held-out run only scores them"""
+LOW_SPEED_M_PER_S = 0.02
+"""the speed over which the low-speed friction term falls [m/s]"""
+EMPS_LAGS_MS = (2, 5, 10, 20)
+"""lags of the acceleration and speed in the remainder's library [ms]"""
+
+
+def _lagged(v: np.ndarray, n: int) -> np.ndarray:
+    out = np.empty_like(v)
+    out[:n] = v[0]
+    out[n:] = v[:-n]
+    return out
+
+
+def emps_library(s: dict, q0_m: float, stroke_m: float) -> list[tuple[str, str, str, np.ndarray]]:
+    """The named terms of the remainder on the fast signals ``s``: (term, variable, unit of its
+    coefficient, column [N per unit])."""
+    q, dq, ddq, t = s["q_m"], s["dq_m_per_s"], s["ddq_m_per_s2"], s["t_s"] - s["t_s"][0]
+    dt = float(np.mean(np.diff(s["t_s"])))
+    sg, qc = np.sign(dq), q - q0_m - 0.5 * stroke_m
+    jerk = np.gradient(ddq, dt)
+    out = [
+        ("x", "position", "N per m of travel, both directions", qc),
+        ("x^2", "position", "N per m^2 of travel, both directions", qc**2),
+        ("sign(dq)*x", "position", "N per m of travel, against the motion", sg * qc),
+        ("dq*|dq|", "speed", "N per (m/s)^2 (a drag growing with the square of the speed)", dq * np.abs(dq)),
+        ("dq^3", "speed", "N per (m/s)^3", dq**3),
+        ("sign(dq)*sqrt|dq|", "speed", "N per sqrt(m/s), against the motion", sg * np.sqrt(np.abs(dq))),
+        (
+            f"sign(dq)*exp(-|dq|/{LOW_SPEED_M_PER_S:g} m/s)",
+            "speed",
+            f"N at low speed (falling over {LOW_SPEED_M_PER_S:g} m/s), against the motion",
+            sg * np.exp(-np.abs(dq) / LOW_SPEED_M_PER_S),
+        ),
+        ("t", "time", "N per s, both directions", t),
+        ("t*dq", "time", "N per (m/s) per s (viscous drift)", t * dq),
+        ("t*sign(dq)", "time", "N per s, against the motion (Coulomb drift)", t * sg),
+        ("jerk", "acceleration", "kg s (force leading the acceleration: a lag of c/M, the drive's compliance)", jerk),
+    ]
+    for lag in EMPS_LAGS_MS:
+        n = max(1, round(lag * 1e-3 / dt))
+        out.append((f"ddq(t-{lag} ms)", "acceleration", f"kg, {lag} ms late", _lagged(ddq, n)))
+        out.append((f"dq(t-{lag} ms)", "speed", f"N s/m, {lag} ms late", _lagged(dq, n)))
+    for k in (1, 2, 3):
+        w = 2.0 * np.pi * k * (q - q0_m) / stroke_m
+        out.append((f"cos({k} x 2pi/stroke)", "position", f"N along the stroke, {k} period(s) over it", np.cos(w)))
+        out.append((f"sin({k} x 2pi/stroke)", "position", f"N along the stroke, {k} period(s) over it", np.sin(w)))
+    return out
+
+
+def fit_emps_remainder(base: LinearFit, est, val=None) -> dict:
+    """The remainder of ``base`` (the found effect, or the reference) on the estimation run: a
+    sparse set of library terms by orthogonal matching pursuit (scikit-learn), chosen on its
+    first REMAINDER_SPLIT and their number on the rest (the sparsest within KEEP_WITHIN of the
+    best; each kept term closes at least MIN_TERM_SHRINK as it enters), then refitted together
+    with ``base``'s columns on the whole estimation run. With ``val``, the force error of
+    ``base`` plus the remainder on that held-out run."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.linear_model import OrthogonalMatchingPursuit
+
+    from core.diagnosis.remainder import KEEP_WITHIN, MAX_TERMS, MIN_TERM_SHRINK
+
+    reg = _regressors(est)
+    q = reg.fast["q_m"]
+    q0, stroke = float(q.min()), float(q.max() - q.min())
+    lib = emps_library(reg.fast, q0, stroke)
+    X = reg.decimate(np.column_stack([c for *_, c in lib]))
+    B = reg.decimate(np.column_stack(base.columns(reg.fast)))
+    y = reg.force_N - B @ base.theta
+    cut = int(REMAINDER_SPLIT * y.size)
+    scale = np.sqrt(np.mean(X[:cut] ** 2, axis=0))
+    Z = X / np.where(scale > 0, scale, 1.0)
+    ms0 = float(np.mean(y[cut:] ** 2))
+    path = []
+    for k in range(1, MAX_TERMS + 1):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", (ConvergenceWarning, RuntimeWarning, UserWarning))
+            c = OrthogonalMatchingPursuit(n_nonzero_coefs=k, fit_intercept=False).fit(Z[:cut], y[:cut]).coef_
+        path.append((k, c, float(np.mean((y[cut:] - Z[cut:] @ c) ** 2))))
+    best = min(p[2] for p in path)
+    _, coef, _ = next(p for p in path if p[2] <= best + KEEP_WITHIN * ms0)
+    order: list[int] = []
+    for _, c, _ in path:  # the order in which the terms entered
+        order += [int(j) for j in np.flatnonzero(c) if j not in order]
+    chosen = [j for j in order if coef[j] != 0.0]
+    keep, prev = [], ms0
+    for j in chosen:
+        sub = [*keep, j]
+        c_sub, *_ = np.linalg.lstsq(Z[:cut][:, sub], y[:cut], rcond=None)
+        now = float(np.mean((y[cut:] - Z[cut:][:, sub] @ c_sub) ** 2))
+        if (prev - now) / ms0 >= MIN_TERM_SHRINK:
+            keep.append(j)
+            prev = now
+    names = [lib[j][0] for j in keep]
+
+    def columns(s, base_columns=base.columns, picks=tuple(keep)):
+        terms = emps_library(s, q0, stroke)
+        return [*base_columns(s), *(terms[j][3] for j in picks)]
+
+    fit = _ols(f"{base.name} + remainder", (*base.param_names, *names), columns, reg)
+    terms = []
+    for j, name in zip(keep, names, strict=True):
+        _, variable, unit, _ = lib[j]
+        coef_j = fit.params[name]
+        entry = {"term": name, "variable": variable, "coefficient": coef_j, "unit": unit}
+        entry["text"] = f"{coef_j:.4g} {unit}"
+        if name == "jerk":
+            lag_ms = 1e3 * coef_j / fit.params.get("M_kg", math.nan)
+            entry["text"] += f": {lag_ms:.2f} ms"
+        terms.append(entry)
+    out = {
+        "base": base.name,
+        "terms": terms,
+        "library_size": len(lib),
+        "estimation_force_error": fit.relative_error,
+        "choice": f"OMP on the first {REMAINDER_SPLIT:.0%} of the estimation run, the number of terms on the "
+        f"rest of it; refitted with {base.name}'s columns on the whole estimation run; the held-out run scores only",
+        "model": fit,
+    }
+    if val is not None:
+        out["heldout_force_error"] = force_error(fit, val)
+        out["heldout_force_error_base"] = force_error(base, val)
+        for m, entry in enumerate(terms, 1):  # as the terms entered, each refitted on the estimation run
+            part = _ols("part", (*base.param_names, *names[:m]), lambda s, m=m: columns(s)[: len(base.theta) + m], reg)
+            entry["heldout_force_error_with_it"] = force_error(part, val)
+    return out
+
+
 def _floats(d: dict) -> dict:
     return {k: (float(v) if isinstance(v, int | float | np.floating) else v) for k, v in d.items()}
 
@@ -405,7 +540,9 @@ def diagnose_emps(est_path, validate_path=None) -> dict:
     val = emps_regressors(load_emps(validate_path)) if validate_path is not None else None
     before = force_error(ref, val) if val is not None else None
     effects = []
+    fits = {}
     for fit, text in fit_emps_effects(est):
+        fits[fit.name] = fit
         est_shrink = 1.0 - (fit.relative_error / ref.relative_error) ** 2
         entry = {
             "name": fit.name,
@@ -454,6 +591,10 @@ def diagnose_emps(est_path, validate_path=None) -> dict:
         "significance": f"score >= {SIGNIFICANT_SHRINK}",
         "reference_figures": REFERENCE_FIGURES,
     }
+    base = fits[top["name"]] if top and top["significant"] else ref.model
+    rem = fit_emps_remainder(base, est, val)
+    rem.pop("model")
+    out["remainder"] = rem
     if val is not None:
         refit = fit_emps_reference(val)
         out["validation"] = {

@@ -3,8 +3,9 @@ trajectory cycle, averaged over 20 cycles (the paper's criterion)."""
 
 from __future__ import annotations
 
+import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -59,10 +60,17 @@ def track(
     rig=NOMINAL_RIG,
     friction=NOMINAL_FRICTION,
     standin=None,
+    changes: tuple = (),
+    J_hat_A_per_rps2: float | None = None,
+    cogging_ff: tuple = (0.0, 0.0, 0.0),
 ) -> TrackResult:
     """Run ``cycles`` periods of ``reference`` from rest at theta = 0 and score them.
     ``gains`` default to the ``gain_set`` (sim or exp) of ``controller``; ``standin`` (a
-    :class:`core.standin.Standin`) replaces the nominal plant."""
+    :class:`core.standin.Standin`) replaces the nominal plant. ``changes``: (cycle, stand-in)
+    pairs, the plant swapped under the running controller at the start of that cycle (the
+    payload step). ``J_hat_A_per_rps2``: the controller's inertia estimate [A per rps/s] (None:
+    the datasheet's); ``cogging_ff``: (amplitude [A], per rev, phase [rad]) of a ripple added to
+    F_hat at the measured angle (:class:`core.loop.LoopConfig`)."""
     gains = GAIN_SETS[gain_set][controller] if gains is None else gains
     loop = ClosedLoop(
         LoopConfig(
@@ -73,8 +81,17 @@ def track(
             rig=rig,
             friction=friction,
             standin=standin,
+            J_hat_A_per_rps2=J_hat_A_per_rps2,
+            cogging_ff=cogging_ff,
         )
     )
     n = math.ceil(cycles * reference.period_s / rig.dt_s)
-    tr = loop.run(n)
+    cuts = sorted({min(n, max(0, round(c * reference.period_s / rig.dt_s))) for c, _ in changes} | {0, n})
+    plants = dict((min(n, max(0, round(c * reference.period_s / rig.dt_s))), sd) for c, sd in changes)
+    parts = []
+    for a, b in itertools.pairwise(cuts):
+        if a in plants:
+            loop.configure(replace(loop.config, standin=plants[a]))
+        parts.append(loop.run(b - a))
+    tr = parts[0] if len(parts) == 1 else Trace.concat(parts, parts[0].meta)
     return TrackResult(cycle_rms(tr, reference.period_s, cycles), tr)

@@ -22,10 +22,10 @@ import math
 
 from numba import njit
 
-from core.network.model import f_hat
+from core.control.vectors import N_CS
 from core.reference import SINE_RESYNC_STEPS, reference_step
 from core.rig import _gauss, friction_A, rig_step
-from core.step import controller_step, registers
+from core.step import cogging_feed_forward, controller_step, friction_estimate, registers
 
 # flags
 F_LUGRE, F_POSITION, F_COGGING, F_TWO_MASS, F_BACKLASH, F_LAG, F_SENSING, F_DELAY, F_DRIFT = (1 << i for i in range(9))
@@ -82,7 +82,8 @@ N_EP = 31
     X_INTEG,
     X_FILT,
 ) = range(10)
-N_STATE = 10
+N_STATE = X_INTEG + N_CS
+"""the controller's state vector (:mod:`core.control.vectors`) is the tail from X_INTEG"""
 DELAY_RING = 8
 ENC_RING = 32
 N_BUF = DELAY_RING + ENC_RING
@@ -217,6 +218,7 @@ def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, r
     th_m, w_m, seen_prev = xs[X_THETA_M], xs[X_OMEGA_M], xs[X_SEEN_PREV]
     th_c, w_c, z, cur, w_f = xs[X_THETA_C], xs[X_OMEGA_C], xs[X_Z], xs[X_I], xs[X_OMEGA_F]
     integ, filt = xs[X_INTEG], xs[X_FILT]
+    cs = xs[X_INTEG:]  # the controller's state (core.control.vectors); integ, filt kept in registers
     ph_s, ph_c, started = rs[0], rs[1], rs[2]
     rot_c, rot_s = math.cos(rp[1] * dt), math.sin(rp[1] * dt)
     sync = (k0 - rk0) % SINE_RESYNC_STEPS
@@ -239,9 +241,9 @@ def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, r
             rkind, rp, rtab, k - rk0, dt, ph_s, ph_c, started, sync, rot_c, rot_s
         )
         th_ref += rth0
-        fh = f_hat(w_seen, seen_prev, W1, W2)
+        fh = friction_estimate(ckind, cp, cs, w_seen, seen_prev, W1, W2, dt) + cogging_feed_forward(cp, th_seen)
         u, integ, filt = controller_step(
-            ckind, cp, w_ref - w_seen, th_ref - th_seen, dw_ref, fh, integ, filt, u_ref[j], dt
+            ckind, cp, cs, w_ref - w_seen, th_ref - th_seen, dw_ref, fh, integ, filt, u_ref[j], dt
         )
         # command delay and amplifier
         if flags & F_DELAY:

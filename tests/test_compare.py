@@ -1,0 +1,131 @@
+"""`stribeck compare` (issue 18): the row schema on a short run, the figures, the refusals, and
+the diagnosis-informed compensation's settings and feed-forward hook."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.experiments.compare import ROWS, targets
+from core.experiments.informed import informed_from_diagnosis
+from core.experiments.tasks import make_task
+from core.experiments.track import track
+from core.names import CONTROLLERS
+from core.network.model import forward
+from core.params import GAIN_SETS, NOMINAL_RIG
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def stribeck(*args):
+    return subprocess.run([sys.executable, "-m", "core.cli", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_compare_json_rows_and_figures(tmp_path):
+    rows = ["pid", "nfl-paper", "nfl-trained"] + [r for r in ("nfl_adaptive", "lugre") if r in CONTROLLERS]
+    p = stribeck(
+        "compare", "--rig", "standin", "--scenario", "lab-rig", "--task", "reversals", "--cycles", "2",
+        "--rows", ",".join(rows), "--json", "--out", str(tmp_path),
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert [r["controller"] for r in doc["rows"]] == rows
+    assert doc["rig"] == "lab-rig" and doc["task"] == "reversals" and doc["gains"] == "exp"
+    for r in doc["rows"]:
+        assert len(r["rms_per_cycle_rps"]) == 2 and all(math.isfinite(v) and v > 0 for v in r["rms_per_cycle_rps"])
+        assert r["mean_rms_rps"] == pytest.approx(np.mean(r["rms_per_cycle_rps"]))
+        assert r["stable"] in (True, False) and r["follows"] in (True, False)
+    by = {r["controller"]: r["mean_rms_rps"] for r in doc["rows"]}
+    assert by["pid"] > 2 * by["nfl-paper"]  # the compensations compensate
+    assert doc["targets"]["best"] in rows[2:]
+    assert len(doc["figures"]) == 2
+    for f in doc["figures"]:
+        assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_compare_refuses_a_bad_task_and_row():
+    p = stribeck("compare", "--task", "sprint", "--rows", "pid")
+    assert p.returncode == 2 and p.stdout == ""
+    assert p.stderr.strip().splitlines() == [
+        "stribeck: error: unknown task 'sprint'; choose one of paper, low-velocity, reversals, payload-step"
+    ]
+    p = stribeck("compare", "--rows", "pid,fuzzy")
+    assert p.returncode == 2 and "unknown row 'fuzzy'" in p.stderr
+    assert set(ROWS) == {"pid", "nfl-paper", "nfl-trained", "nfl_adaptive", "lugre", "nfl_informed"}
+
+
+def test_targets_are_measured_from_the_rows():
+    rows = [
+        {"controller": "pid", "mean_rms_rps": 7.0, "stable": True, "follows": False},
+        {"controller": "nfl-paper", "mean_rms_rps": 1.0, "stable": True, "follows": True},
+        {"controller": "nfl-trained", "mean_rms_rps": 0.6, "stable": True, "follows": True},
+        {"controller": "lugre", "mean_rms_rps": 0.1, "stable": True, "follows": False},  # stood still
+        {"controller": "nfl_informed", "mean_rms_rps": 0.8, "stable": False, "follows": False},
+    ]
+    t = targets({"rows": rows})
+    assert t["best"] == "nfl-trained" and t["best_below_nfl_paper"] == pytest.approx(0.4)
+    assert t["best_30pct_below_nfl_paper"] and not t["nfl_based_stable"] and t["unstable"] == ["nfl_informed"]
+    assert t["not_following"] == ["pid", "lugre", "nfl_informed"]
+
+
+def _diagnosis():
+    """A diagnosis JSON as ``stribeck diagnose --json`` gives it, cut to what the informed
+    compensation reads: cogging and a time delay (no feed-forward) found, friction along the
+    stroke and a payload significant."""
+    curve = {"F_S_A": 0.12, "F_C_A": 0.09, "omega_s_rps": 0.4, "F_v_A_per_rps": 0.002, "offset_A": 0.004}
+    return {
+        "found": ["cogging", "time_delay"],
+        "effects": [
+            {"name": "cogging", "significant": True, "params": {"amplitude_A": 0.02, "per_rev": 8, "phase_rad": 0.5}},
+            {"name": "time_delay", "significant": True, "params": {"samples": 2}},
+            {
+                "name": "position_friction",
+                "significant": True,
+                "params": {"shape": "sine", "amplitude": 0.2, "wavelength_m": 0.1, "phase_rad": 0.5},
+            },
+            {"name": "payload", "significant": True, "params": {"mass_factor": 2.0, "J_prime_A_per_rps2": 8.5e-5}},
+            {"name": "backlash", "significant": False, "params": {"gap_rev": 0.02}},
+        ],
+        "nominal": {"refit": curve},
+        "closed_loop": {"nominal_with_effects": curve},
+    }
+
+
+def test_informed_settings_from_a_diagnosis():
+    inf = informed_from_diagnosis(_diagnosis())
+    assert set(inf.effects) == {"cogging", "position_friction", "payload"} and inf.ignored == ("time_delay",)
+    assert inf.cogging_ff == (0.02, 8.0, 0.5)
+    assert inf.J_hat_A_per_rps2 == 8.5e-5 and inf.offset_A == 0.004
+    w = np.concatenate([np.geomspace(0.3, 15, 50), -np.geomspace(0.3, 15, 50)])
+    np.testing.assert_allclose(forward(inf.weights, w, w), inf.curve.force_A(w), atol=0.01)  # re-trained on it
+    th = np.linspace(-20, 20, 101)
+    c = inf.curve
+    for w in (5.0, -0.3):
+        level = np.sign(w) * (c.F_C_A + (c.F_S_A - c.F_C_A) * np.exp(-((w / c.omega_s_rps) ** 2)))
+        x = th * NOMINAL_RIG.travel_m_per_rev
+        u = inf.feed_forward_A(np.full_like(th, w), th)
+        np.testing.assert_allclose(u, 0.004 + 0.2 * np.sin(2 * np.pi * x / 0.1 + 0.5) * level, atol=1e-12)
+
+
+def test_informed_feed_forward_reaches_the_nfl_command():
+    """u = J_hat (dw_ref + kv e + kp e_theta) + F_hat + u_ff on every sample off the clamp, and
+    F_hat holds the ripple at the measured angle."""
+    inf = informed_from_diagnosis(_diagnosis())
+    task = make_task("paper")
+    ref = inf.reference(task.reference, 2 * task.period_s)
+    kw = dict(weights=inf.weights, J_hat_A_per_rps2=inf.J_hat_A_per_rps2, cycles=2, reference=ref)
+    r = track("nfl", cogging_ff=inf.cogging_ff, **kw)
+    tr, g = r.trace, GAIN_SETS["sim"]["nfl"]
+    _, dw, _ = task.reference.sample(tr["t"])
+    e_th = tr["theta_ref"] - tr["theta"]
+    fb = inf.J_hat_A_per_rps2 * (dw + g.kv * tr["error"] + g.kp * e_th) + tr["friction_hat"]
+    off = np.abs(tr["u"]) < NOMINAL_RIG.i_max_A
+    ff = inf.feed_forward_A(tr["omega_ref"], tr["theta_ref"])
+    np.testing.assert_allclose((tr["u"] - fb)[off], ff[off], atol=1e-9)
+    assert np.ptp(ff) > 0.03
+    net = forward(inf.weights, tr["omega"], np.concatenate([[0.0], tr["omega"][:-1]]))
+    np.testing.assert_allclose(tr["friction_hat"] - net, 0.02 * np.sin(2 * np.pi * 8 * tr["theta"] + 0.5), atol=1e-9)
