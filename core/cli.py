@@ -440,7 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="FILE", help="write the trained weights as JSON (W1, W2, mask)")
     s.add_argument("--no-baselines", action="store_true", help="skip the LBFGS and Adam comparison")
     s = add("track", cmd_track, "track 12 sin(2.5 t) rps and report the RMS error per cycle")
-    s.add_argument("--controller", choices=("pid", "nfl"), required=True, help="the controller that tracks")
+    s.add_argument(
+        "--controller", choices=("pid", "nfl", "nfl_adaptive", "lugre"), required=True, help="the controller tracking"
+    )
     s.add_argument("--gains", choices=("sim", "exp"), default="sim", help="the paper's simulation or experiment gains")
     s.add_argument("--weights", default="paper", help="paper | trained | FILE (JSON with W1 and W2)")
     s.add_argument(

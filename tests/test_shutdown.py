@@ -119,3 +119,39 @@ def test_a_killed_server_takes_its_helpers_with_it(tmp_path):
         time.sleep(0.1)
     left = {p: Path(f"/proc/{p}/cmdline").read_bytes()[:200] for p in pids if _alive(p)}
     assert not left, f"helpers outlived the killed server: {left}"
+
+
+def test_a_stop_during_a_diagnosis_leaks_nothing(tmp_path):
+    """SIGTERM while a diagnosis job runs: the worker goes with the server, and nothing it
+    made is left with the resource tracker (its progress bars' lock was a multiprocessing one,
+    reported as a leaked semaphore at every such stop)."""
+    from core.recording.csv_io import write_csv
+    from core.recording.record import record
+    from core.standin import Standin, make_effect
+
+    tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
+    (tmp_path / "recordings").mkdir()
+    write_csv(tr, tmp_path / "recordings" / "cogging.csv", tr.meta)
+    log = tmp_path / "stderr.txt"
+    proc, base = _serve(tmp_path, log)
+    try:
+        job = httpx.post(f"{base}/api/diagnoses", json={"recording": "cogging.csv"}).json()["id"]
+        deadline = time.monotonic() + 240
+        # into the nominal model's run on the null recording, where its progress bar is made
+        while (j := httpx.get(f"{base}/api/diagnoses/{job}").json())["progress"] < 0.45:
+            assert j["state"] in ("queued", "running") and time.monotonic() < deadline, j
+            time.sleep(0.2)
+        time.sleep(1.0)
+        worker = j["worker_pid"]
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = log.read_text()
+    assert rc == 0, err
+    assert "leaked" not in err and "resource_tracker" not in err, err
+    deadline = time.monotonic() + 5
+    while _alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(worker), "the diagnosis worker was left behind"

@@ -9,7 +9,8 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
-import queue
+import threading
+import time
 from pathlib import Path
 
 from core.errors import DataError, StribeckError
@@ -19,28 +20,37 @@ WORKER_NICE = 10
 """the diagnosis process's nice value: it yields the CPU to the loop and the web threads"""
 
 
-def _child(path: str, q, report_dir: str | None) -> None:
+def _child_conn(path: str, out, report_dir: str | None) -> None:
+    """The diagnosis process: its messages go up the pipe ``out`` (a Connection)."""
     die_with_parent()  # a killed server (or CLI) takes its diagnosis with it
+    # tqdm's default lock is a multiprocessing RLock, registered with the server's resource
+    # tracker: a worker stopped mid-job left it there ("leaked semaphore" at the server's stop).
+    # The bars here are never shown; a thread lock serves them.
+    from tqdm import tqdm
+
+    tqdm.set_lock(threading.RLock())
     with contextlib.suppress(OSError):
         os.nice(WORKER_NICE)
     try:
         from core.diagnosis.data import load
         from core.diagnosis.pipeline import diagnose
 
-        doc = diagnose(load(path), progress=lambda f, s: q.put(("progress", f, s)), keep_series=True)
+        doc = diagnose(load(path), progress=lambda f, s: out.send(("progress", f, s)), keep_series=True)
         if report_dir is not None:
             from core.diagnosis.report import write_report
 
-            q.put(("progress", 1.0, "drawing the figures"))
+            out.send(("progress", 1.0, "drawing the figures"))
             try:
                 doc["report"] = str(write_report(doc, doc["_series"], report_dir))
             except Exception as exc:  # the diagnosis stands without its figures
                 doc["report_error"] = f"{type(exc).__name__}: {exc}"
-        q.put(("done", doc))
+        out.send(("done", doc))
     except StribeckError as exc:
-        q.put(("refused", str(exc)))
+        out.send(("refused", str(exc)))
     except Exception as exc:  # reported to the parent, which logs it
-        q.put(("failed", f"{type(exc).__name__}: {exc}"))
+        out.send(("failed", f"{type(exc).__name__}: {exc}"))
+    finally:
+        out.close()
 
 
 def diagnose_file(
@@ -57,32 +67,38 @@ def diagnose_file(
     Raises DataError for a recording the diagnosis refuses, RuntimeError if it fails, is
     cancelled or takes longer than ``timeout_s``."""
     ctx = mp.get_context("spawn")
-    q = ctx.Queue()
+    # a pipe, not a Queue: a Queue's three semaphores outlived a worker killed mid-job (the
+    # resource tracker's "leaked semaphore" at the server's stop), and a pipe says EOF at once
+    # when the worker dies
+    reader, writer = ctx.Pipe(duplex=False)
     p = ctx.Process(
-        target=_child,
-        args=(str(path), q, None if report_dir is None else str(report_dir)),
+        target=_child_conn,
+        args=(str(path), writer, None if report_dir is None else str(report_dir)),
         name="stribeck-diagnose",
         daemon=True,
     )
-    p.start()
+    try:
+        p.start()
+    finally:
+        writer.close()  # the child holds its own copy
     if started is not None:
         started(p.pid)
-    waited = 0.0
+    t_end = time.monotonic() + timeout_s
     try:
         while True:
             if cancelled():
                 raise RuntimeError("cancelled")
-            try:
-                msg = q.get(timeout=0.2)
-            except queue.Empty:
-                waited += 0.2
-                if not p.is_alive() and q.empty():
-                    code = p.exitcode
-                    how = f"was killed (signal {-code})" if code is not None and code < 0 else f"exited ({code})"
-                    raise RuntimeError(f"the diagnosis process {how} without a result") from None
-                if waited > timeout_s:
-                    raise RuntimeError(f"the diagnosis took longer than {timeout_s:.0f} s") from None
+            if not reader.poll(0.2):
+                if time.monotonic() > t_end:
+                    raise RuntimeError(f"the diagnosis took longer than {timeout_s:.0f} s")
                 continue
+            try:
+                msg = reader.recv()
+            except EOFError:  # the worker is gone without its answer
+                p.join(timeout=5)
+                code = p.exitcode
+                how = f"was killed (signal {-code})" if code is not None and code < 0 else f"exited ({code})"
+                raise RuntimeError(f"the diagnosis process {how} without a result") from None
             if msg[0] == "progress":
                 if progress is not None:
                     progress(msg[1], msg[2])
@@ -93,6 +109,9 @@ def diagnose_file(
             else:
                 raise RuntimeError(msg[1])
     finally:
+        reader.close()
         if p.is_alive():
             p.terminate()
         p.join(timeout=5)
+        if p.exitcode is not None:
+            p.close()
