@@ -29,6 +29,17 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def _stopped_clean(rc: int, log: Path, pids: list[int]) -> None:
+    """The server exited 0, its log names no leaked resource, and none of ``pids`` outlives it."""
+    err = log.read_text()
+    assert rc == 0, err
+    assert "leaked" not in err and "resource_tracker" not in err, err
+    deadline = time.monotonic() + 5
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in pids if _alive(p)], "processes left behind"
+
+
 def _serve(folder: Path, log: Path) -> tuple[subprocess.Popen, str]:
     port = free_port()
     cmd = [sys.executable, "-m", "core.cli", "serve", "--no-panel", "--port", str(port)]
@@ -75,13 +86,7 @@ def test_a_stop_is_clean(tmp_path, how):
     finally:
         if proc.poll() is None:
             proc.kill()
-    err = log.read_text()
-    assert rc == 0, err
-    assert "leaked" not in err and "resource_tracker" not in err, err
-    deadline = time.monotonic() + 5
-    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not [p for p in pids if _alive(p)], "processes left behind"
+    _stopped_clean(rc, log, pids)
     rec = tmp_path / "recordings"
     assert not list(rec.glob("*.part")), "the open capture was closed readable at the stop"
     from core.recording.mcap_io import read_recording
@@ -148,10 +153,4 @@ def test_a_stop_during_a_diagnosis_leaks_nothing(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    err = log.read_text()
-    assert rc == 0, err
-    assert "leaked" not in err and "resource_tracker" not in err, err
-    deadline = time.monotonic() + 5
-    while _alive(worker) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not _alive(worker), "the diagnosis worker was left behind"
+    _stopped_clean(rc, log, [worker])

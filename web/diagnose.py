@@ -20,7 +20,7 @@ from server.diagnoses import Diagnoses
 from web.context import Ctx
 from web.inputs import Html
 from web.plots import set_data, time_plot
-from web.text import md, num, table_html
+from web.text import md, num, png_rgb, table_html
 
 log = logging.getLogger("stribeck.panel")
 PLOT_POINTS = 4000
@@ -283,8 +283,6 @@ class DiagnoseTab:
         self._images = []
         self.figs.visible = False
         try:
-            from matplotlib.image import imread
-
             index = next((n for n in job["report"] if n.endswith(".html")), None)
             text = self.jobs.report_file(job["id"], index).read_text("utf-8") if index else ""
             found = re.findall(r'<img src="([A-Za-z0-9_.-]+\.png)" alt="([^"]*)"', text)
@@ -293,14 +291,11 @@ class DiagnoseTab:
             for n, alt in found[:8]:
                 path = self.jobs.report_file(job["id"], n)
                 if path is not None:
-                    images.append((html.unescape(alt), imread(path)))
+                    images.append((html.unescape(alt), png_rgb(path)))
         except Exception as exc:  # not written, or failing: the uPlot figures stand
             log.info("report figures unavailable: %s", exc)
             return
         with self.figs:
             for label, img in images:
-                if img.dtype != np.uint8:
-                    img = (np.clip(img, 0.0, 1.0) * 255).astype(np.uint8)
-                img = img[..., :3] if img.ndim == 3 else np.stack([img] * 3, axis=-1)
                 self._images.append(self.ctx.server.gui.add_image(img, label=label, format="png"))
         self.figs.visible = bool(self._images)

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import logging
 
-import numpy as np
-
 from core.errors import StribeckError
 from core.sweep.spec import example_names
 from server.sweeps import MAX_WORKERS, SweepJobs
 from web.context import Ctx
+from web.text import png_rgb
 
 log = logging.getLogger("stribeck.panel")
 
@@ -107,15 +106,10 @@ class SweepsTab:
         if path is None:
             return
         try:
-            from matplotlib.image import imread
-
-            img = imread(path)
+            img = png_rgb(path)
         except (OSError, ValueError) as exc:
             log.info("sweep figure unavailable: %s", exc)
             return
-        if img.dtype != np.uint8:
-            img = (np.clip(img, 0.0, 1.0) * 255).astype(np.uint8)
-        img = img[..., :3] if img.ndim == 3 else np.stack([img] * 3, axis=-1)
         with self.figs:
             self._image = self.ctx.server.gui.add_image(img, label="heat map and lines", format="png")
         self.figs.visible = True

@@ -35,3 +35,14 @@ def duration(s: float) -> str:
     """[s] as '42 s' or '4 min 30 s'"""
     s = max(0.0, s)
     return f"{s:.0f} s" if s < 90 else f"{s // 60:.0f} min {s % 60:02.0f} s"
+
+
+def png_rgb(path):
+    """A PNG file as an RGB uint8 array (H x W x 3), as viser's ``add_image`` takes it."""
+    import numpy as np
+    from matplotlib.image import imread
+
+    img = imread(path)
+    if img.dtype != np.uint8:
+        img = (np.clip(img, 0.0, 1.0) * 255).astype(np.uint8)
+    return img[..., :3] if img.ndim == 3 else np.stack([img] * 3, axis=-1)

@@ -21,6 +21,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from core.diagnosis.nominal import lstsq
+from core.diagnosis.remainder import KEEP_WITHIN, MAX_TERMS, MIN_TERM_SHRINK, lagged
 from core.errors import DataError
 
 EMPS_COLUMNS = ("t_s", "q_ref_m", "q_meas_m", "u_cmd_V", "force_N")
@@ -405,13 +406,6 @@ EMPS_LAGS_MS = (2, 5, 10, 20)
 """lags of the acceleration and speed in the remainder's library [ms]"""
 
 
-def _lagged(v: np.ndarray, n: int) -> np.ndarray:
-    out = np.empty_like(v)
-    out[:n] = v[0]
-    out[n:] = v[:-n]
-    return out
-
-
 def emps_library(s: dict, q0_m: float, stroke_m: float) -> list[tuple[str, str, str, np.ndarray]]:
     """The named terms of the remainder on the fast signals ``s``: (term, variable, unit of its
     coefficient, column [N per unit])."""
@@ -439,8 +433,8 @@ def emps_library(s: dict, q0_m: float, stroke_m: float) -> list[tuple[str, str, 
     ]
     for lag in EMPS_LAGS_MS:
         n = max(1, round(lag * 1e-3 / dt))
-        out.append((f"ddq(t-{lag} ms)", "acceleration", f"kg, {lag} ms late", _lagged(ddq, n)))
-        out.append((f"dq(t-{lag} ms)", "speed", f"N s/m, {lag} ms late", _lagged(dq, n)))
+        out.append((f"ddq(t-{lag} ms)", "acceleration", f"kg, {lag} ms late", lagged(ddq, n)))
+        out.append((f"dq(t-{lag} ms)", "speed", f"N s/m, {lag} ms late", lagged(dq, n)))
     for k in (1, 2, 3):
         w = 2.0 * np.pi * k * (q - q0_m) / stroke_m
         out.append((f"cos({k} x 2pi/stroke)", "position", f"N along the stroke, {k} period(s) over it", np.cos(w)))
@@ -459,8 +453,6 @@ def fit_emps_remainder(base: LinearFit, est, val=None) -> dict:
 
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.linear_model import OrthogonalMatchingPursuit
-
-    from core.diagnosis.remainder import KEEP_WITHIN, MAX_TERMS, MIN_TERM_SHRINK
 
     reg = _regressors(est)
     q = reg.fast["q_m"]

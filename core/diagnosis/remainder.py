@@ -44,7 +44,8 @@ class Term:
     """sin and cos of one harmonic share a group and are reported as one amplitude"""
 
 
-def _lag(v: np.ndarray, n: int) -> np.ndarray:
+def lagged(v: np.ndarray, n: int) -> np.ndarray:
+    """``v`` delayed by ``n`` samples, its first value held before its start."""
     out = np.empty_like(v)
     out[:n] = v[0]
     out[n:] = v[:-n]
@@ -89,8 +90,8 @@ def library(rec: Recording) -> tuple[list[Term], np.ndarray]:
     add("domega/dt", "acceleration", "A per rps/s (an inertia error)", rec.domega)
     for lag in LAGS_MS:
         n = max(1, round(lag * 1e-3 * rec.rate_hz))
-        add(f"u(t-{lag:g} ms)-u(t)", "current", f"A per A of command change over {lag:g} ms", _lag(rec.u, n) - rec.u)
-        add(f"domega/dt(t-{lag:g} ms)", "acceleration", f"A per rps/s, {lag:g} ms late", _lag(rec.domega, n))
+        add(f"u(t-{lag:g} ms)-u(t)", "current", f"A per A of command change over {lag:g} ms", lagged(rec.u, n) - rec.u)
+        add(f"domega/dt(t-{lag:g} ms)", "acceleration", f"A per rps/s, {lag:g} ms late", lagged(rec.domega, n))
     names = [t for t, _ in terms]
     return names, np.column_stack([c for _, c in terms])
 
