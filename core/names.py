@@ -18,7 +18,8 @@ SIGNAL_UNITS: dict[str, str] = {
 
 CAPTURE_SIGNALS = ("u", "omega", "omega_ref", "theta", "theta_ref", "x", "i", "friction_hat", "error")
 """what a TRACE capture can record (the loop's signals; ``friction`` is the simulation's own)"""
-CONTROLLERS = ("open_loop", "pi", "pid", "nfl", "nfl_adaptive", "lugre")
+CONTROLLERS = ("open_loop", "pi", "pid", "nfl", "nfl_adaptive", "lugre", "nfl_informed")
+"""what a user chooses; ``nfl_informed`` is the NFL (its gains) with a compensation from a diagnosis"""
 MODES = ("idle", "identify", "train", "track")
 REFERENCES = ("paper", "sine", "constant", "step")
 GAIN_SET_NAMES = {"sim": "paper-sim", "exp": "paper-exp"}

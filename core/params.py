@@ -142,10 +142,15 @@ class AdaptationSettings:
 
 ADAPTATION = AdaptationSettings()
 
-IDENTIFY_PI_GAINS = PIGains(kp=0.2, ki=10.0)
-"""Project's choice. kp = 0.2 A/rps outweighs the steepest negative slope of the Stribeck
-curve (about 0.05 A/rps near 0.23 rps), so slow holds do not stick-slip; kp*dt/J' = 0.4 keeps
-the Euler loop well damped; ki/kp = 50 rad/s settles a hold in about 0.1 s."""
+IDENTIFY_PI_GAINS = PIGains(kp=0.1, ki=5.0)
+"""Project's choice. kp = 0.1 A/rps is twice the steepest negative slope of the Stribeck curve
+(about 0.05 A/rps near 0.23 rps), so slow holds do not stick-slip; and the discrete loop stays
+stable on the motor's own inertia, which is what the PI acts on above the string's mode on a
+rig whose string gives (two inertias: RIG.md's J_rotor, an eighth of J'): kp*dt/J_rotor = 1.6
+(limit 2), kp*dt/J' = 0.2. ki/kp = 50 rad/s settles a hold in about 0.1 s. (kp = 0.2, the first
+choice, made kp*dt/J_rotor = 3.2: the holds of `string_compliance` oscillated at the clamp, the
+pairs came out as zeros, and the network trained on them tripped on overspeed. kp = 0.06 keeps
+the string stable too but lets the nominal rig's holds at 0.05 rps stick-slip.)"""
 
 
 @dataclass(frozen=True)

@@ -87,6 +87,8 @@ def reference_step(rkind, rp, rtab, j, dt, ph_s, ph_c, started, sync, rot_c, rot
             sync = 0
         return w, dw, th, ph_s, ph_c, started, sync
     if rkind == 4:
+        if rp[0] > 0.0 and j >= 0:  # a repeating table: one period
+            j = j % rtab.shape[1]
         w, dw, th = table_at(rtab, j, dt)
         return w, dw, th, ph_s, ph_c, started, sync
     w, dw, th = reference_at(rkind, rp, j * dt)
@@ -181,6 +183,9 @@ class Table(_Reference):
     name: str = "table"
     period_s: float | None = None
     """[s]: the table repeats this period (the tracking cycle of the RMS criterion); None: not periodic"""
+    repeats: bool = False
+    """the table is one period and starts again after its last row (theta_d periodic too, as
+    for a sine); False: after its end the last velocity is held"""
 
     def __post_init__(self) -> None:
         tab = np.ascontiguousarray(self.table, dtype=float)
@@ -195,10 +200,14 @@ class Table(_Reference):
         return self.table.shape[1] * self.dt_s
 
     def kernel_params(self):
-        return R_TABLE, np.zeros(4)
+        rp = np.zeros(4)
+        rp[0] = 1.0 if self.repeats else 0.0
+        return R_TABLE, rp
 
     def sample(self, t_s):
-        j = np.clip(np.round(np.asarray(t_s, dtype=float) / self.dt_s).astype(int), 0, self.table.shape[1] - 1)
+        j = np.round(np.asarray(t_s, dtype=float) / self.dt_s).astype(int)
+        n = self.table.shape[1]
+        j = np.where(j >= 0, j % n, 0) if self.repeats else np.clip(j, 0, n - 1)
         return self.table[0, j], self.table[1, j], self.table[2, j]
 
 

@@ -29,6 +29,7 @@ from starlette.datastructures import UploadFile as StarletteUpload
 from starlette.websockets import WebSocketDisconnect
 
 from core.errors import DataError, StribeckError
+from core.experiments.informed import informed_from_diagnosis
 from core.recording.mcap_io import info as recording_info
 from core.recording.store import DIAGNOSABLE_NAME, UPLOAD_MAX_BYTES, NotFoundError, Store
 from server import commands as cm
@@ -224,6 +225,15 @@ def create_app(cfg: ServeConfig) -> FastAPI:
     async def get_params(request: Request) -> dict:
         return request.app.state.hub.state().get("params", {})
 
+    def informed_refusal(request: Request, controller: str | None) -> None:
+        """422 for nfl_informed before it has a compensation (the loop refuses it too: a race, 409)."""
+        if controller == "nfl_informed" and request.app.state.hub.state().get("informed") is None:
+            raise HTTPException(
+                422,
+                "nfl_informed needs a compensation from a diagnosis first: POST /api/diagnoses/{id}/compensate "
+                "(the Diagnose tab's 'Compensate in the controller')",
+            )
+
     @app.patch(
         "/api/params", dependencies=auth, summary="Partial update; a value that fails validation changes nothing"
     )
@@ -232,6 +242,7 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         why = cm.adaptation_refusal(patch.adaptation, controller)
         if why:  # the loop refuses it too (a race with another client's change: 409)
             raise HTTPException(422, why)
+        informed_refusal(request, patch.controller)
         return await run(request, patch)
 
     @app.post(
@@ -247,6 +258,7 @@ def create_app(cfg: ServeConfig) -> FastAPI:
 
     @app.post("/api/mode", dependencies=auth, summary="idle, identify, train or track")
     async def post_mode(request: Request, req: cm.ModeRequest) -> dict:
+        informed_refusal(request, req.controller)
         return await run(request, req)
 
     @app.post("/api/stop", dependencies=auth, summary="Current to zero at once; mode idle")
@@ -419,6 +431,25 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         if path is None:
             raise HTTPException(404, f"no report file {file!r} for diagnosis {job_id}")
         return FileResponse(path)
+
+    @app.post(
+        "/api/diagnoses/{job_id}/compensate",
+        dependencies=auth,
+        summary="nfl_informed from a finished diagnosis (the network re-trained on the recorded rig, J_hat, the "
+        "feed-forward of what it found), then track with it",
+    )
+    async def compensate(request: Request, job_id: int) -> dict:
+        job = _job(request, job_id)
+        if job["state"] != "done":
+            raise HTTPException(409, f"diagnosis {job_id} is {job['state']}: compensate from a finished one")
+        try:
+            doc = (await asyncio.to_thread(informed_from_diagnosis, job["result"])).to_json()
+            informed = cm.InformedDoc.model_validate(doc)
+        except (StribeckError, ValidationError) as exc:
+            raise HTTPException(422, f"no compensation from diagnosis {job_id}: {exc}") from None
+        applied = await run(request, cm.SetInformedOp(op="set_informed", informed=informed))
+        tracked = await run(request, cm.ModeOp(op="mode", mode="track", controller="nfl_informed"))
+        return {"informed": doc, "set": applied, "track": tracked}
 
     @app.delete(
         "/api/diagnoses/{job_id}", dependencies=auth, summary="Cancel a queued or running job; remove a finished one"

@@ -65,7 +65,8 @@ class Probe:
 
     def __enter__(self) -> Probe:
         self._pids = procstat.tree(self.pid)
-        self._b0 = httpx.get(f"{self.base}/api/state").json()["blocks"]
+        st = httpx.get(f"{self.base}/api/state").json()
+        self._b0, self._sim0 = st["blocks"], st["sim_time_s"]
         self._c0, self._t0 = procstat.cpu_s(self._pids), time.perf_counter()
         return self
 
@@ -75,6 +76,8 @@ class Probe:
         st = httpx.get(f"{self.base}/api/state").json()
         self.state = st
         self.lateness = httpx.get(f"{self.base}/api/loop/lateness", params={"blocks": st["blocks"] - self._b0}).json()
+        # the state keeps the last 20 events: the phase's late blocks, where they were not crowded out
+        self.late_blocks = [e for e in st["events"] if e["kind"] == "late_block" and e["t_s"] >= self._sim0]
 
     def figures(self) -> dict:
         return {
@@ -87,6 +90,7 @@ class Probe:
             "host_steal_ms_per_s": self.lateness.get("steal_ms", 0.0) / self.wall_s,
             "server_cpu_ms_per_s": self.cpu_ms_per_s,
             "realtime_factor": self.state["realtime_factor"],
+            "late_blocks": self.late_blocks,
         }
 
 
@@ -243,6 +247,18 @@ def lateness_text(p: dict) -> str:
         f"p50 {p['lateness_p50_ms']:.2f} / p99 {p['lateness_p99_ms']:.2f} / max {p['lateness_max_ms']:.1f} ms "
         f"(max away from steal {_or(clear)} ms; "
         f"host steal {p.get('host_steal_ms_per_s', 0.0):.1f} ms/s)"
+    ) + _worst_late_block(p.get("late_blocks") or [])
+
+
+def _worst_late_block(events: list[dict]) -> str:
+    """Where the worst late block's time went (its ``late_block`` event), if the phase had one."""
+    if not events:
+        return ""
+    e = max(events, key=lambda e: e["late_ms"])
+    return (
+        f" [worst late block of {len(events)}: {e['late_ms']:.0f} ms late, cpu {e['cpu_ms']:.1f}, "
+        f"waiting for a CPU {e['cpu_wait_ms']:.1f}, other {e['other_ms']:.1f} ms, sleeps {e['sleeps']}, "
+        f"page faults {e['page_faults']}, steal {e['steal_ms']:.1f} ms]"
     )
 
 

@@ -304,6 +304,48 @@ class CancelCaptureOp(Strict):
     id: int = Field(ge=1)
 
 
+I_MAX_A = NOMINAL_RIG.i_max_A
+
+
+class CurveDoc(Strict):
+    """the static friction curve the compensation's network was trained on"""
+
+    F_S_A: float = Field(ge=0.0, le=I_MAX_A, description="[A]")
+    F_C_A: float = Field(ge=0.0, le=I_MAX_A, description="[A]")
+    omega_s_rps: float = Field(gt=0.0, le=100.0, description="[rps]")
+    F_v_A_per_rps: float = Field(ge=0.0, le=1.0, description="[A/rps]")
+
+
+W1Row = Annotated[list[W1Value], Field(min_length=2, max_length=2)]
+Matrix32 = Annotated[list[W1Row], Field(min_length=3, max_length=3)]
+
+
+class InformedDoc(Strict):
+    """``nfl_informed``'s settings, as ``POST /api/diagnoses/{id}/compensate`` makes them from a
+    diagnosis (``core.experiments.informed.Informed.to_json``)."""
+
+    J_hat_A_per_rps2: float = Field(gt=0.0, le=1.0, description="the NFL's inertia estimate [A per rps/s]")
+    curve: CurveDoc
+    offset_A: float = Field(0.0, ge=-I_MAX_A, le=I_MAX_A, description="a constant current fed forward [A]")
+    feed_forward: dict[
+        Literal["cogging", "direction_asymmetry", "position_friction", "payload"],
+        dict[Annotated[str, Field(max_length=40)], float | int | str],
+    ] = Field(default_factory=dict, description="found effect -> its fitted parameters")
+    ignored: Annotated[list[Annotated[str, Field(max_length=40)]], Field(max_length=16)] = Field(default_factory=list)
+    W1: Matrix32
+    W2: Annotated[list[W2Value], Field(min_length=3, max_length=3)]
+    mask: Annotated[
+        list[Annotated[list[MaskValue], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)
+    ]
+
+
+class SetInformedOp(Strict):
+    """Give ``nfl_informed`` its compensation (the API's compensate does this, then tracks)."""
+
+    op: Literal["set_informed"]
+    informed: InformedDoc
+
+
 Command = Annotated[
     ParamsOp
     | ModeOp
@@ -314,7 +356,8 @@ Command = Annotated[
     | LoadParamsetOp
     | ArmCaptureOp
     | CancelCaptureOp
-    | ResetAdaptationOp,
+    | ResetAdaptationOp
+    | SetInformedOp,
     Field(discriminator="op"),
 ]
 

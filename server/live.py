@@ -11,6 +11,7 @@ import numpy as np
 
 from core.control import LuGreGains, NFLAdaptiveGains, NFLGains, PIDGains, PIGains
 from core.errors import ParameterError
+from core.experiments.informed import Informed
 from core.network.model import PAPER_WEIGHTS, make_weights
 from core.params import (
     ADAPTATION,
@@ -58,6 +59,8 @@ class LiveSettings:
     """nfl_adaptive's adaptation; ``enabled`` only while nfl_adaptive is the controller"""
     adapted_W2_A: tuple | None = None
     """the weights nfl_adaptive goes on from [A] (the last adapted, or a set's); None: the network's W2"""
+    informed: Informed | None = None
+    """nfl_informed's compensation from a diagnosis (SetInformedOp); None: none yet"""
 
     @property
     def standin(self):
@@ -99,6 +102,11 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
     if p.controller is not None:
         out["controller"] = p.controller
     controller = out.get("controller", s.controller)
+    if controller == "nfl_informed" and s.informed is None:
+        raise ParameterError(
+            "nfl_informed needs a compensation from a diagnosis first: POST /api/diagnoses/{id}/compensate "
+            "(the Diagnose tab's 'Compensate in the controller')"
+        )
     why = adaptation_refusal(p.adaptation, controller)
     if why:
         raise ParameterError(why)

@@ -30,6 +30,7 @@ from core.errors import StribeckError
 from core.experiments.cycles import CycleRms
 from core.experiments.home import home_procedure
 from core.experiments.identify import IdentificationResult, identify_procedure, planned_duration_s
+from core.experiments.informed import Informed
 from core.experiments.train import Training, train
 from core.loop import ClosedLoop, LoopConfig
 from core.params import NOMINAL_FRICTION, NOMINAL_RIG
@@ -119,6 +120,8 @@ class LoopThread(threading.Thread):
         self.commands_applied = 0
         self._ident_gen = None
         self._home_gen = None
+        self._informed_ref: tuple | None = None  # (compensation, reference, the reference nfl_informed tracks)
+        self._informed_state: dict | None = None  # what the state says of nfl_informed's compensation
         self._ident_t0 = 0.0
         self.identification: IdentificationResult | None = None
         self._train_future: cf.Future | None = None
@@ -280,17 +283,33 @@ class LoopThread(threading.Thread):
         return round(block_s / self.rig.dt_s)
 
     def _config(self, controller: str, reference=None) -> LoopConfig:
+        reference = reference if reference is not None else self.s.reference
+        extra: dict = {"weights": self.s.weights}
+        if controller == "nfl_informed":  # the NFL with its gains and the compensation's parts
+            inf = self.s.informed
+            extra = {"weights": inf.weights, "J_hat_A_per_rps2": inf.J_hat_A_per_rps2, "cogging_ff": inf.cogging_ff}
+            reference = self._informed_reference(inf, reference)
+            controller = "nfl"
         return LoopConfig(
             controller=controller,
             gains=self.s.gains.get(controller),
-            weights=self.s.weights,
-            reference=reference if reference is not None else self.s.reference,
+            reference=reference,
             rig=self.rig,
             friction=self.friction,
             standin=self.s.standin,
             adaptation=self.s.adaptation,
             adapted_W2_A=self.s.adapted_W2_A,
+            **extra,
         )
+
+    def _informed_reference(self, inf, reference):
+        """The reference with nfl_informed's feed-forward in it (one period, repeating), kept while
+        the compensation and the reference stay: a table is compared by identity, and a new one
+        would restart the reference at every gain change."""
+        kept = self._informed_ref
+        if kept is None or kept[0] is not inf or kept[1] != reference:
+            kept = self._informed_ref = (inf, reference, inf.live_reference(reference, self.rig.dt_s) or reference)
+        return kept[2]
 
     def _bank_adapted(self) -> None:
         """Keep nfl_adaptive's weights in the settings before its state is reset (stop, another
@@ -408,6 +427,18 @@ class LoopThread(threading.Thread):
                 self.loop.reset_adaptation()
             self._event("adaptation_reset", W2_A=self.s.weights.W2.tolist())
             return {"W2_A": self.s.weights.W2.tolist()}
+        if isinstance(cmd, cm.SetInformedOp):
+            inf = Informed.from_json(cmd.informed.model_dump())
+            self.s = replace(self.s, informed=inf)
+            self._informed_state = {
+                "feed_forward": list(inf.effects),
+                "ignored": list(inf.ignored),
+                "J_hat_A_per_rps2": inf.J_hat_A_per_rps2,
+            }
+            if self.mode == "track" and self.activity is None and self.s.controller == "nfl_informed":
+                self.loop.configure(self._config("nfl_informed"), reset_controller=True)
+            self._event("informed", feed_forward=list(inf.effects), ignored=list(inf.ignored))
+            return dict(self._informed_state)
         if isinstance(cmd, cm.ApplyTrainingOp):
             if self.training is None:
                 raise CommandError("no training result to apply: train first")
@@ -673,6 +704,12 @@ class LoopThread(threading.Thread):
             "adaptation": {"W2_A": self.loop.adapted_W2_A.tolist(), "updates": int(self.loop.cs[V.S_UPDATES])}
             if self.loop.config.controller == "nfl_adaptive"
             else None,
+            "informed": None
+            if self._informed_state is None
+            else {  # the feed-forward along the reference needs a periodic one (the paper's, a sine)
+                **self._informed_state,
+                "along_reference": getattr(self.s.reference, "period_s", None) is not None,
+            },
             "captures": self.capture.snapshot(),
             "writer_restarts": self.capture.writer.restarts,
             "writer_pid": self.capture.writer.process.pid if self.capture.writer.process is not None else None,

@@ -80,6 +80,7 @@ def serve(args, panel=None) -> int:
     # from the API's threads, keeping block lateness well under a millisecond
     sys.setswitchinterval(0.0005)
     procstat.limit_arenas()  # before the server's threads start (see the README's soak)
+    procstat.fix_mmap_threshold()
     if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` writes every thread's stack to stderr
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     token = args.token or os.environ.get("STRIBECK_TOKEN") or None

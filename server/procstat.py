@@ -160,6 +160,7 @@ def _libc():
 _LIBC = _libc()
 _TRIM = getattr(_LIBC, "malloc_trim", None)  # glibc's; not in musl or macOS
 _M_ARENA_MAX = -8
+_M_MMAP_THRESHOLD = -3
 """mallopt's parameter for the most arenas (glibc's malloc.h)"""
 
 
@@ -172,6 +173,16 @@ def limit_arenas(n: int = 2) -> bool:
     os.environ.setdefault("MALLOC_ARENA_MAX", str(n))
     mallopt = getattr(_LIBC, "mallopt", None)
     return bool(mallopt is not None and mallopt(_M_ARENA_MAX, n))
+
+
+def fix_mmap_threshold(nbytes: int = 1 << 20) -> bool:
+    """Allocations of ``nbytes`` or more get pages of their own (mmap), handed back to the kernel
+    when freed, from now on. glibc starts at 128 KiB but raises the threshold each time such a
+    block is freed, up to 32 MiB: after that a diagnosis's result or a recording read back (tens
+    of MB of arrays) comes from the heap, and the heap keeps the space (the soak's RSS swung by
+    10-40 MB). A fixed threshold also ends that adjustment. False where there is no ``mallopt``."""
+    mallopt = getattr(_LIBC, "mallopt", None)
+    return bool(mallopt is not None and mallopt(_M_MMAP_THRESHOLD, int(nbytes)))
 
 
 def trim_heap() -> bool:

@@ -8,10 +8,13 @@ readable, samples lost."""
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import os
 import random
+import re
 import signal
+import subprocess
 import tempfile
 import threading
 import time
@@ -83,20 +86,43 @@ def _params(base: str, stop: threading.Event) -> None:
             stop.wait(max(0.0, 1.0 / PARAMS_HZ - (time.perf_counter() - t0)))
 
 
-def _browser(url: str, stop: threading.Event, ready: threading.Event) -> None:
-    from playwright.sync_api import sync_playwright
+def _connections_to(port: int) -> int:
+    """Established TCP connections to local ``port`` (from /proc/net/tcp and tcp6)."""
+    n = 0
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with contextlib.suppress(OSError), open(table) as f:
+            for line in f.readlines()[1:]:
+                local, _, state = line.split()[1:4]
+                n += int(local.rsplit(":", 1)[1], 16) == port and state == "01"
+    return n
 
-    with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            tempfile.mkdtemp(prefix="stribeck-soak-browser-"), executable_path=CHROMIUM, args=CHROMIUM_ARGS
-        )
-        page = ctx.new_page()
-        page.goto(url)
-        page.get_by_text("simulated robot drive with friction").wait_for(timeout=120_000)
-        ready.set()
-        while not stop.wait(1.0):
-            pass
-        ctx.close()
+
+def _browser(url: str, stop: threading.Event, ready: threading.Event) -> None:
+    """The panel in a headless chromium, started as a plain process: no driver. (With Playwright,
+    its driver process, node, held 2.7 GB of RSS half an hour into a 60-minute soak whose page
+    only watched; the soak measures the server, and that memory was the machine's.) Ready once the
+    page holds a connection to the panel's port."""
+    port = int(url.rsplit(":", 1)[1].split("/")[0])
+    before = _connections_to(port)
+    profile = tempfile.mkdtemp(prefix="stribeck-soak-browser-")
+    cmd = [CHROMIUM, *CHROMIUM_ARGS, f"--user-data-dir={profile}", url]
+    with subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True) as proc:
+        try:
+            deadline = time.monotonic() + 120
+            while _connections_to(port) <= before and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.5)
+            if proc.poll() is None and _connections_to(port) > before:
+                ready.set()
+            while not stop.wait(1.0) and proc.poll() is None:
+                pass
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
 
 
 def _interrupt(signum, frame) -> None:
@@ -117,6 +143,28 @@ def _stacks_on_timeout(srv):
             f"the server did not answer within the soak's timeout ({exc!r}); the stacks of its threads "
             f"are in {srv.folder / 'server.log'}"
         ) from exc
+
+
+def thread_kinds(log: Path, pid: int, wait_s: float = 1.0) -> dict[str, int]:
+    """What the Python threads of process ``pid`` are running, counted by kind: the process writes
+    every thread's stack to ``log`` on SIGUSR1 (faulthandler, as ``stribeck serve`` registers it),
+    and a thread's kind is its outermost frame outside ``threading.py`` (``file:function``).
+    Threads that no Python code runs on (numba's, torch's) do not show."""
+    start = log.stat().st_size if log.exists() else 0
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pid, signal.SIGUSR1)
+    time.sleep(wait_s)
+    with open(log, errors="replace") as f:
+        f.seek(start)
+        text = f.read()
+    kinds: collections.Counter = collections.Counter()
+    for block in re.split(r"\n(?=(?:Current thread|Thread) 0x)", text):
+        frames = re.findall(r'File "([^"]+)", line \d+ in (\S+)', block)
+        mine = [(Path(f).name, fn) for f, fn in frames if not f.endswith("threading.py")]
+        if frames:
+            name, fn = mine[-1] if mine else (Path(frames[-1][0]).name, frames[-1][1])
+            kinds[f"{name}:{fn}"] += 1
+    return dict(kinds)
 
 
 def _diagnosable(folder: Path) -> str:
@@ -154,8 +202,8 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
             workers.append(threading.Thread(target=_browser, args=(srv.panel, stop, ready), daemon=True))
         for w in workers:
             w.start()
-        if use_browser:
-            ready.wait(180)
+        if use_browser and not ready.wait(180):
+            raise StribeckError(f"the soak's panel browser ({CHROMIUM}) did not connect to {srv.panel} within 180 s")
         minutes_out: list[dict] = []
         checked: set[str] = set()
         unreadable: list[str] = []
@@ -221,6 +269,9 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
                 "samples_lost": lost,
                 "writer_restarts": st["writer_restarts"],
             }
+            # what the threads are, at the first minute and whenever their number changes
+            if minute == 1 or row["threads"] != minutes_out[-1]["threads"]:
+                row["thread_kinds"] = thread_kinds(srv.folder / "server.log", srv.proc.pid)
             minutes_out.append(row)
             progress(_row(row))
         stop.set()
@@ -239,7 +290,20 @@ def _row(r: dict) -> str:
         f"{r['lateness_max_ms']:.1f}, {_ms(r['lateness_max_without_steal_ms'])} away from the host's steal of "
         f"{r['host_steal_ms_per_s']:.1f} ms/s){' with a diagnosis' if r['diagnosis'] else ''}; "
         f"captures {r['captures']}, unreadable {r['unreadable']}, samples lost {r['samples_lost']}"
-    )
+    ) + (f"; Python threads: {r['thread_kinds']}" if "thread_kinds" in r else "")
+
+
+def _creep(rows: list[dict]) -> float | None:
+    """The median RSS of the last ten minutes against that of minutes 2-11 (a leak creeps; the
+    heap's give and take swings): None for a run shorter than 21 minutes."""
+    if len(rows) < 21:
+        return None
+    early = float(np.median([r["rss_mb"] for r in rows[1:11]]))
+    return float(np.median([r["rss_mb"] for r in rows[-10:]])) / early - 1.0
+
+
+def _last_kinds(rows: list[dict]) -> dict | None:
+    return next((r["thread_kinds"] for r in reversed(rows) if "thread_kinds" in r), None)
 
 
 def _summary(rows: list[dict], sessions: int, unreadable: list[str], browser: bool, minutes: float, seed: int):
@@ -258,6 +322,8 @@ def _summary(rows: list[dict], sessions: int, unreadable: list[str], browser: bo
         "rss_growth_after_first_minute": rss_growth,
         "fds_first_last": (first["fds"], rows[-1]["fds"]),
         "threads_first_last": (first["threads"], rows[-1]["threads"]),
+        "thread_kinds_first_last": (first.get("thread_kinds"), _last_kinds(rows)),
+        "rss_creep": _creep(rows),
         "children_min_max": (min(kids), max(kids)) if kids else None,
         "lateness_p99_worst_quiet_ms": max(quiet) if quiet else None,
         "lateness_p99_worst_with_diagnosis_ms": max(busy) if busy else None,
@@ -290,10 +356,29 @@ def format_soak(d: dict) -> str:
         f"threads {d['threads_first_last'][0]} -> "
         f"{d['threads_first_last'][1]}, child processes between jobs {kids[0] if kids else '-'}.."
         f"{kids[1] if kids else '-'}\n"
-        f"  lateness p99, worst minute: {_ms(d['lateness_p99_worst_quiet_ms'])} without a diagnosis (target < 2), "
+        + (
+            f"  RSS, median of the last ten minutes against minutes 2-11: {100 * d['rss_creep']:+.1f} %\n"
+            if d.get("rss_creep") is not None
+            else ""
+        )
+        + _kinds_text(d.get("thread_kinds_first_last"))
+        + f"  lateness p99, worst minute: {_ms(d['lateness_p99_worst_quiet_ms'])} without a diagnosis (target < 2), "
         f"{_ms(d['lateness_p99_worst_with_diagnosis_ms'])} with one (target < 5)\n"
         f"  captures {d['captures']}, unreadable {len(d['unreadable'])}, samples lost {d['samples_lost']}; "
         f"targets met: {d['meets_targets']}"
+    )
+
+
+def _kinds_text(kinds) -> str:
+    """The Python threads whose number changed between the first census and the last."""
+    if not kinds or not kinds[0] or not kinds[1]:
+        return ""
+    a, b = kinds
+    moved = {k: (a.get(k, 0), b.get(k, 0)) for k in set(a) | set(b) if a.get(k, 0) != b.get(k, 0)}
+    if not moved:
+        return f"  Python threads by kind: the same at the first census and the last ({sum(b.values())})\n"
+    return (
+        "  Python threads that changed: " + ", ".join(f"{k} {x} -> {y}" for k, (x, y) in sorted(moved.items())) + "\n"
     )
 
 

@@ -129,3 +129,32 @@ def test_informed_feed_forward_reaches_the_nfl_command():
     assert np.ptp(ff) > 0.03
     net = forward(inf.weights, tr["omega"], np.concatenate([[0.0], tr["omega"][:-1]]))
     np.testing.assert_allclose(tr["friction_hat"] - net, 0.02 * np.sin(2 * np.pi * 8 * tr["theta"] + 0.5), atol=1e-9)
+
+
+def test_the_live_compensation_repeats_one_period_and_survives_its_json():
+    """The server's nfl_informed: the compensation passes as JSON (the API, the loop process) and
+    tracks a repeating table of one period of the reference, the feed-forward in it."""
+    from core.errors import ParameterError
+    from core.experiments.informed import Informed
+    from core.loop import ClosedLoop, LoopConfig
+    from core.reference import Constant
+
+    inf = informed_from_diagnosis(_diagnosis())
+    back = Informed.from_json(json.loads(json.dumps(inf.to_json())))
+    assert back.to_json() == inf.to_json()
+    ref = make_task("paper").reference
+    tab = inf.live_reference(ref)
+    n = tab.table.shape[1]
+    assert tab.repeats and n == round(ref.period_s / NOMINAL_RIG.dt_s)
+    np.testing.assert_array_equal(tab.table, inf.reference(ref, 2 * ref.period_s).table[:, :n])
+    # the compiled loop wraps the table: the second period's reference is the first's
+    cfg = LoopConfig(controller="nfl", gains=GAIN_SETS["sim"]["nfl"], weights=inf.weights, reference=tab)
+    tr = ClosedLoop(cfg).run(2 * n)
+    np.testing.assert_array_equal(tr["omega_ref"][n:], tr["omega_ref"][:n])
+    np.testing.assert_array_equal(tab.sample(np.arange(2 * n) * NOMINAL_RIG.dt_s)[0], tr["omega_ref"])
+    assert inf.live_reference(Constant(3.0)) is None  # no period: the ripple alone goes forward
+    bad = inf.to_json() | {"J_hat_A_per_rps2": -1.0}
+    with pytest.raises(ParameterError, match="J_hat"):
+        Informed.from_json(bad)
+    with pytest.raises(ParameterError, match="fitted parameters"):
+        Informed.from_json(inf.to_json() | {"feed_forward": {"cogging": {"amplitude_A": 0.02}}})

@@ -67,9 +67,35 @@ def test_a_job_runs_reports_progress_and_matches_the_command_line(srv, cogging_c
     fig = httpx.get(f"{base}/api/diagnoses/{job['id']}/report/{pngs[0]}")
     assert fig.status_code == 200 and fig.content[:8] == b"\x89PNG\r\n\x1a\n"
     assert httpx.get(f"{base}/api/diagnoses/{job['id']}/report/..%2Fetc").status_code == 404
+    _compensate_from(base, job["id"])
     # a finished job is removed by DELETE
     assert httpx.delete(f"{base}/api/diagnoses/{job['id']}").status_code == 200
     assert httpx.get(f"{base}/api/diagnoses/{job['id']}").status_code == 404
+
+
+def _compensate_from(base: str, job_id: int) -> None:
+    """nfl_informed from the finished job, in one request: then the loop tracks with it."""
+    refused = httpx.patch(f"{base}/api/params", json={"controller": "nfl_informed"})
+    assert refused.status_code == 422 and "compensation from a diagnosis" in refused.text, refused.text
+    assert httpx.post(f"{base}/api/diagnoses/999/compensate").status_code == 404
+    r = httpx.post(f"{base}/api/diagnoses/{job_id}/compensate")
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert "cogging" in doc["informed"]["feed_forward"]
+    assert doc["informed"]["feed_forward"]["cogging"]["per_rev"] == 8
+    httpx.patch(f"{base}/api/params", json={"speed": "max"}).raise_for_status()
+    deadline = time.monotonic() + 60
+    while (st := httpx.get(f"{base}/api/state").json())["cycles"] < 3:
+        assert time.monotonic() < deadline, "no tracking cycles with nfl_informed"
+        time.sleep(0.2)
+    assert st["mode"] == "track" and st["controller"] == "nfl_informed" and st["trip"] is None, st["trip"]
+    assert st["informed"]["feed_forward"] == list(doc["informed"]["feed_forward"])
+    assert st["informed"]["along_reference"] is True  # the paper's reference is periodic
+    assert 0.0 < st["mean_cycle_rms_rps"] < 2.0, st["cycle_rms_history_rps"]
+    # the gains it tracks with are the NFL's
+    kv = httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"]
+    httpx.patch(f"{base}/api/params", json={"gains": {"nfl": {"kv": kv * 1.1}}}).raise_for_status()
+    assert httpx.get(f"{base}/api/state").json()["controller"] == "nfl_informed"
 
 
 def test_the_queue_is_bounded_and_jobs_cancel(srv):

@@ -237,5 +237,12 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     page.get_by_role("tab", name="Experiment").click()
     page.get_by_text("Rig", exact=True).first.click()
     page.get_by_text("effects: cogging").first.wait_for(timeout=T)
+    # one click more: the controller knows it (nfl_informed, the ripple fed forward) and tracks
+    page.get_by_role("tab", name="Diagnose").click()
+    page.get_by_role("button", name="Compensate in the controller (nfl_informed) and track").click()
+    running = page.locator("[data-display='running-now']")
+    until(lambda: running.inner_text() == "nfl_informed", what="nfl_informed tracking")
+    st = httpx.get(f"{base}/api/state").json()
+    assert st["mode"] == "track" and "cogging" in st["informed"]["feed_forward"], st["informed"]
     print(f"diagnosis in the page: {elapsed:.1f} s")
     page.close()

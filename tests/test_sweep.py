@@ -267,3 +267,28 @@ def test_identify_train_track_point_trains_on_its_unit(tmp_path):
     (row,) = rows_of(tmp_path / "r.parquet")
     assert row["error"] is None and row["trip"] is None and row["seed"] == 4
     assert 0 < row["train_sse_A2"] < 1e-3 and row["train_epochs"] >= 1 and 0 < row["mean_rms_rps"] < 2
+
+
+def test_gap_benchmark_cases_on_the_engine_equal_the_sequential_run(cluster):
+    """`stribeck gap-benchmark --scheduler ...` sends each case as a task: a single-effect case of the
+    plan gives the same result and the same confusion matrix as in this process (one case: a
+    diagnosis takes 10 s on a quiet machine; the README reports a 20-case comparison)."""
+    from distributed import Client
+
+    from core.diagnosis.benchmark import plan, run_case, summarize
+    from core.sweep.gap import run_cases
+    from core.sweep.tasks import pin_threads
+
+    todo = [c for c in plan(11, 1) if c["kind"] == "single" and c["protocol"] == "gap-probe"][:1]
+    pin_threads()
+    here = [run_case(c) for c in todo]
+    with Client(cluster, timeout=30) as client:
+        there = run_cases(client, todo, key="test-gap", progress=False)
+
+    def same(r):
+        return {k: v for k, v in r.items() if k != "elapsed_s"}
+
+    assert [same(r) for r in there] == [same(r) for r in here]
+    a, b = summarize(here), summarize(there)
+    assert a["confusion"] == b["confusion"] and a["top1_accuracy"] == b["top1_accuracy"]
+    assert a["median_heldout_shrink"] == b["median_heldout_shrink"]

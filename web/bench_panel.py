@@ -148,6 +148,15 @@ def _watch(srv, browsers: _Browsers, seconds: float, baseline_cpu: float) -> dic
     }
 
 
+_STAMP_WHEN_SHOWN = """(el, want) => {
+    window.__seen = null;
+    const poll = setInterval(() => {
+        if (el.value === want) { window.__seen = Date.now(); clearInterval(poll); }
+    }, 2);
+}"""
+"""page b looks at its kv box every 2 ms and stamps the moment it shows the value"""
+
+
 def _page_to_page(base: str, a, b, n_changes: int) -> tuple[list[float], list[float]]:
     """A value typed in page ``a`` (stamped by the page's own clock, which is this machine's):
     the times [s] until page ``b`` shows it, and until the rig runs it (``/api/params`` has it:
@@ -160,18 +169,22 @@ def _page_to_page(base: str, a, b, n_changes: int) -> tuple[list[float], list[fl
         kv = 400.0 + i
         field = a.locator(_KV_BOX)
         field.evaluate("el => el.addEventListener('input', () => { window.__typed = Date.now(); }, {once: true})")
+        # page b stamps the moment its box shows the value by its own clock (this machine's), so
+        # the time this script takes to look does not count
+        b.locator(_KV_BOX).evaluate(_STAMP_WHEN_SHOWN, f"{kv:g}")
         field.fill(f"{kv:g}")
         field.press("Enter")
-        target = b.locator(_KV_BOX)
         seen = ran = None
         deadline = time.time() + 30
         while seen is None or ran is None:
-            if seen is None and target.input_value() == f"{kv:g}":
-                seen = time.time()
+            if seen is None:
+                seen = b.evaluate("() => window.__seen")
             if ran is None and httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == kv:
                 ran = time.time()
             if time.time() > deadline:
                 raise RuntimeError(f"kv={kv:g} never showed in the other page or never reached the rig")
+            time.sleep(0.01)
+        seen /= 1e3
         typed = a.evaluate("() => window.__typed") / 1e3
         shown.append(seen - typed)
         applied.append(ran - typed)
@@ -215,6 +228,13 @@ def _work(srv, page, seconds: float) -> dict:
             time.sleep(0.5)
         wall = time.perf_counter() - t0
     out["diagnosis"] = {**probe.figures(), "work_s": wall, "job": j["state"]}
+    page.get_by_role("tab", name="Sweeps").first.click()
+    with Probe(base, srv.proc.pid) as probe:
+        t0 = time.perf_counter()
+        page.get_by_role("button", name="Run sweep").click()
+        page.get_by_text("points in").wait_for(timeout=300_000)
+        wall = time.perf_counter() - t0
+    out["sweep"] = {**probe.figures(), "work_s": wall}
     page.get_by_role("tab", name="Experiment").first.click()
     return out
 
@@ -243,7 +263,6 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
                 out[name] = {"animate_3d": animate, "niced": nice, **_watch(srv, browsers, seconds, cpu0)}
                 if name in ("niced", "normal_share"):
                     shown, ran = (np.array(x) * 1e3 for x in _page_to_page(srv.base, *browsers.pages[::2], n_changes))
-                    shown -= 1e3 * QUIET_S  # counted from the end of the input's hold, as the target is
                     out[name]["page_to_page_p50_ms"] = float(np.percentile(shown, 50))
                     out[name]["page_to_page_max_ms"] = float(shown.max())
                     out[name]["typed_to_rig_p50_ms"] = float(np.percentile(ran, 50))
@@ -299,11 +318,17 @@ def format_bench_panel(d: dict) -> str:
         if "page_to_page_p50_ms" in p:
             line += (
                 f"; a value typed in one page shows in another {p['page_to_page_p50_ms']:.0f} ms after the "
-                f"{QUIET_S:g} s input hold (p50, max {p['page_to_page_max_ms']:.0f}) and runs in the rig "
-                f"{p['typed_to_rig_p50_ms']:.0f} ms after the typing (p50, max {p['typed_to_rig_max_ms']:.0f})"
+                f"typing (p50, max {p['page_to_page_max_ms']:.0f}) and runs in the rig "
+                f"{p['typed_to_rig_p50_ms']:.0f} ms after it (p50, max {p['typed_to_rig_max_ms']:.0f}; "
+                f"the input's {QUIET_S:g} s hold included)"
             )
         lines.append(line)
-    for k, what in (("csv_download", "CSV download"), ("viewer", "viewer"), ("diagnosis", "diagnosis job")):
+    for k, what in (
+        ("csv_download", "CSV download"),
+        ("viewer", "viewer"),
+        ("diagnosis", "diagnosis job"),
+        ("sweep", "sweep (kv-quick, 2 workers at nice 10)"),
+    ):
         w = d["work"][k]
         lines.append(f"  during a {what} from the page ({w['work_s']:.1f} s): {_lat(w)}")
     lines.append(

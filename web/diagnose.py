@@ -12,10 +12,13 @@ import math
 import re
 
 import numpy as np
+from pydantic import ValidationError
 
 from core.errors import DataError, StribeckError
+from core.experiments.informed import informed_from_diagnosis
 from core.recording.store import DIAGNOSABLE_NAME, Store
 from core.standin import CATALOGUE, make_effect
+from server import commands as cm
 from server.diagnoses import Diagnoses
 from web.context import Ctx
 from web.inputs import Html
@@ -145,6 +148,12 @@ class DiagnoseTab:
         self.summary = Html(gui, "")
         self.apply = gui.add_button("Apply found effect to the simulated rig", disabled=True)
         self.apply.on_click(self._on_apply)
+        self.compensate = gui.add_button(
+            "Compensate in the controller (nfl_informed) and track",
+            disabled=True,
+            hint="the NFL with a network re-trained on the recorded rig, J_hat and the feed-forward of what was found",
+        )
+        self.compensate.on_click(self._on_compensate)
         self.rank = Html(gui, "")
         self.where = Html(gui, "")
         self.missing = gui.add_markdown("")
@@ -218,6 +227,26 @@ class DiagnoseTab:
         if self.ctx.patch(e.client, rig={"fidelity": "standin", "effects": effects}) is not None:
             self.ctx.notify(e.client, "Diagnose", "rig: stand-in with " + ", ".join(effects), error=False)
 
+    def _on_compensate(self, e) -> None:
+        """One click from "why does the rig disagree" to "the controller knows it": nfl_informed
+        from this diagnosis (as POST /api/diagnoses/{id}/compensate), then Track with it."""
+        if self._doc is None:
+            self.ctx.notify(e.client, "Refused", "no diagnosis to compensate from: run one first")
+            return
+        if not self.ctx.allowed(e.client):
+            return
+        try:
+            inf = self.ctx.offload(informed_from_diagnosis, self._doc)
+            doc = cm.InformedDoc.model_validate(inf.to_json())
+        except (StribeckError, ValidationError) as exc:
+            self.ctx.notify(e.client, "Refused", f"no compensation from this diagnosis: {exc}")
+            return
+        if self.ctx.send(e.client, cm.SetInformedOp(op="set_informed", informed=doc)) is None:
+            return
+        if self.ctx.send(e.client, cm.ModeOp(op="mode", mode="track", controller="nfl_informed")) is not None:
+            fed = ", ".join(inf.effects) or "nothing found to feed forward"
+            self.ctx.notify(e.client, "Diagnose", f"tracking with nfl_informed (feed-forward: {fed})", error=False)
+
     # --- the sync thread --------------------------------------------------------------------
     def sync(self, st: dict) -> None:
         if self._job is None:
@@ -233,7 +262,7 @@ class DiagnoseTab:
         self.bar.value = 100.0 * job["progress"]
         self.bar.animated = job["state"] in ("queued", "running")
         if job["state"] in ("queued", "running"):
-            self.apply.disabled = True
+            self.apply.disabled = self.compensate.disabled = True
             self.status.content = f"diagnosis of **{name}**: {job['step'] or job['state']} ({job['wall_s']:.0f} s)"
         elif job["state"] == "done":
             self._show(job)
@@ -243,6 +272,7 @@ class DiagnoseTab:
     def _show(self, job: dict) -> None:
         doc = self._doc = job["result"]
         self.apply.disabled = not found_effects(doc)
+        self.compensate.disabled = False
         self.summary.content = summary_html(doc)
         self.rank.content = ranking_html(doc)
         self.where.content = where_html(doc)

@@ -154,7 +154,8 @@ class GainsTab:
         if not p:
             return
         for ctrl, folder in self.folders.items():
-            folder.visible = ctrl == p["controller"] or p["controller"] == "open_loop"
+            shown = "nfl" if p["controller"] == "nfl_informed" else p["controller"]  # the NFL's gains
+            folder.visible = ctrl == shown or shown == "open_loop"
         for (ctrl, g), inp in self.inputs.items():
             inp.show(p["gains"][ctrl][g])
         a = p.get("adaptation")

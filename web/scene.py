@@ -24,6 +24,10 @@ class RigScene:
     def __init__(self, server, rig=NOMINAL_RIG) -> None:
         self.rig = rig
         sc = server.scene
+        # No shadows: viser renders cascaded shadow maps, extra passes over the scene at every
+        # frame, and a moving carriage keeps it rendering. Three browsers drawing in software
+        # (this machine's headless chromium) showed 6.6 page updates/s with them, 11.0 without.
+        sc.configure_default_lights(cast_shadow=False)
         half = rig.stroke_m + 0.03
         about_x = (math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)  # cylinders lie along x
         for i, (y, z) in enumerate([(y, z) for y in ROD_Y for z in ROD_Z]):
@@ -67,6 +71,7 @@ class RigScene:
             "/rig/motor/mark", dimensions=(0.004, 0.004, 0.03), color=(230, 230, 230), position=(0.0, 0.027, 0.0)
         )
         self.drum_x = drum_x
+        self._color = STUCK
         self.string = sc.add_line_segments(
             "/rig/string", points=self._string(0.0), colors=(30, 30, 30), thickness=0.0015
         )
@@ -79,7 +84,9 @@ class RigScene:
 
     def update(self, x_m: float, theta_rev: float, stuck: bool) -> None:
         self.carriage.position = (float(x_m), 0.0, 0.025)
-        self.carriage.color = STUCK if stuck else SLIPPING
+        color = STUCK if stuck else SLIPPING
+        if color != self._color:  # a message to every browser only when it changes
+            self.carriage.color = self._color = color
         self.motor.wxyz = _quat_x(2 * math.pi * theta_rev)
         self.drum.wxyz = _quat_x(2 * math.pi * theta_rev / self.rig.gear_ratio)
         self.string.points = self._string(float(x_m))

@@ -98,6 +98,59 @@ class Informed:
         period = getattr(reference, "period_s", None)
         return Table(np.array([w, dw, th]), dt_s, "informed", period)
 
+    def live_reference(self, reference, dt_s: float = NOMINAL_RIG.dt_s) -> Table | None:
+        """For the live loop, which tracks for as long as it is told: one period of a periodic
+        ``reference`` (the paper's, a sine) with the feed-forward in it, repeating; None for a
+        reference without a period (constant, step): the live ``nfl_informed`` then feeds forward
+        the ripple alone, with the re-trained network and J_hat."""
+        period = getattr(reference, "period_s", None)
+        if period is None:
+            return None
+        n = max(1, round(period / dt_s))
+        t = np.arange(n) * dt_s
+        w, dw, th = reference.sample(t)
+        dw = dw + self.feed_forward_A(w, th) / self.J_hat_A_per_rps2
+        return Table(np.array([w, dw, th]), dt_s, "informed", period, repeats=True)
+
+    @classmethod
+    def from_json(cls, doc: dict) -> Informed:
+        """The inverse of :meth:`to_json` (what the API and the loop process pass on); core's
+        ParameterError where a value is missing or out of place."""
+        from core.errors import ParameterError
+        from core.network.model import make_weights
+
+        try:
+            c = doc["curve"]
+            curve = Tustin(
+                F_S_A=float(c["F_S_A"]),
+                F_C_A=float(c["F_C_A"]),
+                omega_s_rps=float(c["omega_s_rps"]),
+                F_v_A_per_rps=float(c["F_v_A_per_rps"]),
+            )
+            J_hat = float(doc["J_hat_A_per_rps2"])
+            offset = float(doc.get("offset_A", 0.0))
+            weights = make_weights(doc["W1"], doc["W2"], doc.get("mask"))
+            effects = {str(k): dict(v) for k, v in (doc.get("feed_forward") or {}).items()}
+            ignored = tuple(str(n) for n in doc.get("ignored") or ())
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ParameterError(f"a compensation from a diagnosis needs {exc}") from None
+        if not (math.isfinite(J_hat) and J_hat > 0.0):
+            raise ParameterError(f"J_hat_A_per_rps2 must be finite and > 0, got {J_hat!r}")
+        if not (math.isfinite(offset) and abs(offset) <= NOMINAL_RIG.i_max_A):
+            raise ParameterError(f"offset_A must be finite, |offset_A| <= {NOMINAL_RIG.i_max_A} A, got {offset!r}")
+        unknown = set(effects) - set(FEED_FORWARD)
+        if unknown:
+            raise ParameterError(f"no feed-forward for {', '.join(sorted(unknown))}; it has {', '.join(FEED_FORWARD)}")
+        inf = cls(weights, J_hat, curve, offset, effects, ignored)
+        try:  # every fitted parameter the feed-forward reads is there and finite
+            probe = np.linspace(-15.0, 15.0, 61)
+            ok = np.isfinite(inf.feed_forward_A(probe, probe)).all() and np.isfinite(inf.cogging_ff).all()
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ParameterError(f"a feed-forward's fitted parameters are incomplete: {exc}") from None
+        if not ok:
+            raise ParameterError("a feed-forward's fitted parameters must be finite")
+        return inf
+
     def to_json(self) -> dict:
         from core.network.model import weights_to_json
 
@@ -114,6 +167,7 @@ class Informed:
             "feed_forward": self.effects,
             "ignored": list(self.ignored),
             **weights_to_json(self.weights),
+            "mask": self.weights.mask.astype(int).tolist(),
         }
 
 

@@ -134,7 +134,17 @@ def _batched(rigs: int) -> dict:
     from core.sweep.batched import track_many_rms, track_one_rms
 
     kv = np.linspace(300.0, 1500.0, rigs)
-    track_many_rms(kv[:2])  # compile (or load from numba's cache)
+    # The engine runs above left NUMBA_NUM_THREADS=1 in this process's environment for their
+    # workers; numba rereads it at each compilation and refuses a value other than the pool's.
+    saved = os.environ.get("NUMBA_NUM_THREADS")
+    os.environ["NUMBA_NUM_THREADS"] = str(numba.config.NUMBA_NUM_THREADS)
+    try:
+        track_many_rms(kv[:2])  # compile (or load from numba's cache)
+    finally:
+        if saved is None:
+            os.environ.pop("NUMBA_NUM_THREADS", None)
+        else:
+            os.environ["NUMBA_NUM_THREADS"] = saved
     track_one_rms(float(kv[0]))
     t0 = time.perf_counter()
     one = np.array([track_one_rms(float(k)) for k in kv])

@@ -15,23 +15,27 @@ def _case(case: dict) -> dict:
     return run_case(case)
 
 
-def gap_benchmark_dask(
-    seed: int = 1, cases: int = 2, *, scheduler: str | None = None, workers: int | None = None, progress: bool = True
-) -> dict:
+def run_cases(client, todo: list[dict], key: str = "gap", progress: bool = True) -> list[dict]:
+    """The cases ``todo`` (of :func:`plan`) as one Dask task each; results in the plan's order."""
     from distributed import as_completed
     from tqdm import tqdm
 
-    todo = plan(seed, cases)
     results: list[dict | None] = [None] * len(todo)
+    futures = {client.submit(_case, c, key=f"{key}-{i:05d}", pure=False): i for i, c in enumerate(todo)}
+    with tqdm(total=len(todo), desc="gap-benchmark", unit="case", disable=not progress) as bar:
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+            bar.update(1)
+    return results
+
+
+def gap_benchmark_dask(
+    seed: int = 1, cases: int = 2, *, scheduler: str | None = None, workers: int | None = None, progress: bool = True
+) -> dict:
+    todo = plan(seed, cases)
     with client_for(scheduler, workers) as client:
         n_workers = len(client.nthreads())
-        futures = {
-            client.submit(_case, c, key=f"gap-{seed}-{cases}-{i:05d}", pure=False): i for i, c in enumerate(todo)
-        }
-        with tqdm(total=len(todo), desc="gap-benchmark", unit="case", disable=not progress) as bar:
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                bar.update(1)
+        results = run_cases(client, todo, key=f"gap-{seed}-{cases}", progress=progress)
     out = summarize(results)
     out["seed"], out["tuning_seed"], out["cases"] = seed, TUNING_SEED, results
     out["engine"] = {"scheduler": scheduler or "LocalCluster", "workers": n_workers}
