@@ -225,14 +225,11 @@ def create_app(cfg: ServeConfig) -> FastAPI:
     async def get_params(request: Request) -> dict:
         return request.app.state.hub.state().get("params", {})
 
-    def informed_refusal(request: Request, controller: str | None) -> None:
+    def refuse_uncompensated(request: Request, controller: str | None) -> None:
         """422 for nfl_informed before it has a compensation (the loop refuses it too: a race, 409)."""
-        if controller == "nfl_informed" and request.app.state.hub.state().get("informed") is None:
-            raise HTTPException(
-                422,
-                "nfl_informed needs a compensation from a diagnosis first: POST /api/diagnoses/{id}/compensate "
-                "(the Diagnose tab's 'Compensate in the controller')",
-            )
+        why = cm.informed_refusal(controller, request.app.state.hub.state().get("informed") is not None)
+        if why:
+            raise HTTPException(422, why)
 
     @app.patch(
         "/api/params", dependencies=auth, summary="Partial update; a value that fails validation changes nothing"
@@ -242,7 +239,7 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         why = cm.adaptation_refusal(patch.adaptation, controller)
         if why:  # the loop refuses it too (a race with another client's change: 409)
             raise HTTPException(422, why)
-        informed_refusal(request, patch.controller)
+        refuse_uncompensated(request, patch.controller)
         return await run(request, patch)
 
     @app.post(
@@ -258,7 +255,7 @@ def create_app(cfg: ServeConfig) -> FastAPI:
 
     @app.post("/api/mode", dependencies=auth, summary="idle, identify, train or track")
     async def post_mode(request: Request, req: cm.ModeRequest) -> dict:
-        informed_refusal(request, req.controller)
+        refuse_uncompensated(request, req.controller)
         return await run(request, req)
 
     @app.post("/api/stop", dependencies=auth, summary="Current to zero at once; mode idle")
@@ -443,13 +440,13 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         if job["state"] != "done":
             raise HTTPException(409, f"diagnosis {job_id} is {job['state']}: compensate from a finished one")
         try:
-            doc = (await asyncio.to_thread(informed_from_diagnosis, job["result"])).to_json()
-            informed = cm.InformedDoc.model_validate(doc)
+            informed = await asyncio.to_thread(informed_from_diagnosis, job["result"])
+            give, track = cm.compensation_commands(informed)
         except (StribeckError, ValidationError) as exc:
             raise HTTPException(422, f"no compensation from diagnosis {job_id}: {exc}") from None
-        applied = await run(request, cm.SetInformedOp(op="set_informed", informed=informed))
-        tracked = await run(request, cm.ModeOp(op="mode", mode="track", controller="nfl_informed"))
-        return {"informed": doc, "set": applied, "track": tracked}
+        applied = await run(request, give)
+        tracked = await run(request, track)
+        return {"informed": informed.to_json(), "set": applied, "track": tracked}
 
     @app.delete(
         "/api/diagnoses/{job_id}", dependencies=auth, summary="Cancel a queued or running job; remove a finished one"

@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from core.control import GAIN_RANGES, GAIN_UNITS
+from core.experiments.informed import FEED_FORWARD
 from core.names import CAPTURE_SIGNALS, CONTROLLERS, MODES
 from core.params import NOMINAL_RIG, W1_LIMIT_PER_RPS, W2_LIMIT_A
 from core.standin import CATALOGUE
@@ -77,25 +78,23 @@ class WeightItem(Strict):
         return self
 
 
+W1Matrix = Annotated[
+    list[Annotated[list[W1Value], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)
+]
+W2Triple = Annotated[list[W2Value], Field(min_length=3, max_length=3)]
+MaskMatrix = Annotated[
+    list[Annotated[list[MaskValue], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)
+]
+
+
 class NetworkPatch(Strict):
     """Rows: Stribeck, viscous, sign neuron; columns: omega_k, omega_{k-1}. Whole matrices,
     and/or ``items`` (single elements, applied after them, in order)."""
 
-    W1: (
-        Annotated[list[Annotated[list[W1Value], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)]
-        | None
-    ) = None
-    W2: Annotated[list[W2Value], Field(min_length=3, max_length=3)] | None = None
-    mask: (
-        Annotated[
-            list[Annotated[list[MaskValue], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)
-        ]
-        | None
-    ) = None
+    W1: W1Matrix | None = None
+    W2: W2Triple | None = None
+    mask: MaskMatrix | None = None
     items: Annotated[list[WeightItem], Field(min_length=1, max_length=12)] | None = None
-
-
-W2Triple = Annotated[list[W2Value], Field(min_length=3, max_length=3)]
 
 
 class AdaptationPatch(Strict):
@@ -121,6 +120,16 @@ def adaptation_refusal(adaptation: AdaptationPatch | None, controller: str | Non
         return (
             f"adaptation runs in the controller nfl_adaptive, not {controller}: "
             'choose it (PATCH {"controller": "nfl_adaptive"}) and adaptation is on'
+        )
+    return None
+
+
+def informed_refusal(controller: str | None, has_compensation: bool) -> str | None:
+    """Why choosing ``controller`` is refused while nfl_informed has no compensation, or None."""
+    if controller == "nfl_informed" and not has_compensation:
+        return (
+            "nfl_informed needs a compensation from a diagnosis first: POST /api/diagnoses/{id}/compensate "
+            "(the Diagnose tab's 'Compensate in the controller')"
         )
     return None
 
@@ -316,10 +325,6 @@ class CurveDoc(Strict):
     F_v_A_per_rps: float = Field(ge=0.0, le=1.0, description="[A/rps]")
 
 
-W1Row = Annotated[list[W1Value], Field(min_length=2, max_length=2)]
-Matrix32 = Annotated[list[W1Row], Field(min_length=3, max_length=3)]
-
-
 class InformedDoc(Strict):
     """``nfl_informed``'s settings, as ``POST /api/diagnoses/{id}/compensate`` makes them from a
     diagnosis (``core.experiments.informed.Informed.to_json``)."""
@@ -327,16 +332,13 @@ class InformedDoc(Strict):
     J_hat_A_per_rps2: float = Field(gt=0.0, le=1.0, description="the NFL's inertia estimate [A per rps/s]")
     curve: CurveDoc
     offset_A: float = Field(0.0, ge=-I_MAX_A, le=I_MAX_A, description="a constant current fed forward [A]")
-    feed_forward: dict[
-        Literal["cogging", "direction_asymmetry", "position_friction", "payload"],
-        dict[Annotated[str, Field(max_length=40)], float | int | str],
-    ] = Field(default_factory=dict, description="found effect -> its fitted parameters")
+    feed_forward: dict[Literal[FEED_FORWARD], dict[Annotated[str, Field(max_length=40)], float | int | str]] = Field(
+        default_factory=dict, description="found effect -> its fitted parameters"
+    )
     ignored: Annotated[list[Annotated[str, Field(max_length=40)]], Field(max_length=16)] = Field(default_factory=list)
-    W1: Matrix32
-    W2: Annotated[list[W2Value], Field(min_length=3, max_length=3)]
-    mask: Annotated[
-        list[Annotated[list[MaskValue], Field(min_length=2, max_length=2)]], Field(min_length=3, max_length=3)
-    ]
+    W1: W1Matrix
+    W2: W2Triple
+    mask: MaskMatrix
 
 
 class SetInformedOp(Strict):
@@ -344,6 +346,13 @@ class SetInformedOp(Strict):
 
     op: Literal["set_informed"]
     informed: InformedDoc
+
+
+def compensation_commands(informed) -> tuple[SetInformedOp, ModeOp]:
+    """The one click from a diagnosis to the controller: give nfl_informed ``informed`` (a
+    ``core.experiments.informed.Informed``), then Track with it. ValidationError if it does not fit."""
+    doc = InformedDoc.model_validate(informed.to_json())
+    return SetInformedOp(op="set_informed", informed=doc), ModeOp(op="mode", mode="track", controller="nfl_informed")
 
 
 Command = Annotated[

@@ -25,7 +25,7 @@ from core.params import (
 from core.reference import make_reference
 from core.standin import make_effect
 from core.standin.scenarios import build_standin
-from server.commands import ParamsPatch, adaptation_refusal
+from server.commands import ParamsPatch, adaptation_refusal, informed_refusal
 
 
 def _default_gains() -> dict:
@@ -102,12 +102,7 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
     if p.controller is not None:
         out["controller"] = p.controller
     controller = out.get("controller", s.controller)
-    if controller == "nfl_informed" and s.informed is None:
-        raise ParameterError(
-            "nfl_informed needs a compensation from a diagnosis first: POST /api/diagnoses/{id}/compensate "
-            "(the Diagnose tab's 'Compensate in the controller')"
-        )
-    why = adaptation_refusal(p.adaptation, controller)
+    why = informed_refusal(controller, s.informed is not None) or adaptation_refusal(p.adaptation, controller)
     if why:
         raise ParameterError(why)
     a = s.adaptation

@@ -121,7 +121,6 @@ class LoopThread(threading.Thread):
         self._ident_gen = None
         self._home_gen = None
         self._informed_ref: tuple | None = None  # (compensation, reference, the reference nfl_informed tracks)
-        self._informed_state: dict | None = None  # what the state says of nfl_informed's compensation
         self._ident_t0 = 0.0
         self.identification: IdentificationResult | None = None
         self._train_future: cf.Future | None = None
@@ -311,6 +310,19 @@ class LoopThread(threading.Thread):
             kept = self._informed_ref = (inf, reference, inf.live_reference(reference, self.rig.dt_s) or reference)
         return kept[2]
 
+    def _informed_doc(self) -> dict | None:
+        """What the state says of nfl_informed's compensation (None: none yet)."""
+        inf = self.s.informed
+        if inf is None:
+            return None
+        return {
+            "feed_forward": list(inf.effects),
+            "ignored": list(inf.ignored),
+            "J_hat_A_per_rps2": inf.J_hat_A_per_rps2,
+            # the feed-forward along the reference needs a periodic one (the paper's, a sine)
+            "along_reference": getattr(self.s.reference, "period_s", None) is not None,
+        }
+
     def _bank_adapted(self) -> None:
         """Keep nfl_adaptive's weights in the settings before its state is reset (stop, another
         controller, a new Track): adaptation goes on from them; Reset restores the network's."""
@@ -430,15 +442,10 @@ class LoopThread(threading.Thread):
         if isinstance(cmd, cm.SetInformedOp):
             inf = Informed.from_json(cmd.informed.model_dump())
             self.s = replace(self.s, informed=inf)
-            self._informed_state = {
-                "feed_forward": list(inf.effects),
-                "ignored": list(inf.ignored),
-                "J_hat_A_per_rps2": inf.J_hat_A_per_rps2,
-            }
             if self.mode == "track" and self.activity is None and self.s.controller == "nfl_informed":
                 self.loop.configure(self._config("nfl_informed"), reset_controller=True)
             self._event("informed", feed_forward=list(inf.effects), ignored=list(inf.ignored))
-            return dict(self._informed_state)
+            return self._informed_doc()
         if isinstance(cmd, cm.ApplyTrainingOp):
             if self.training is None:
                 raise CommandError("no training result to apply: train first")
@@ -704,12 +711,7 @@ class LoopThread(threading.Thread):
             "adaptation": {"W2_A": self.loop.adapted_W2_A.tolist(), "updates": int(self.loop.cs[V.S_UPDATES])}
             if self.loop.config.controller == "nfl_adaptive"
             else None,
-            "informed": None
-            if self._informed_state is None
-            else {  # the feed-forward along the reference needs a periodic one (the paper's, a sine)
-                **self._informed_state,
-                "along_reference": getattr(self.s.reference, "period_s", None) is not None,
-            },
+            "informed": self._informed_doc(),
             "captures": self.capture.snapshot(),
             "writer_restarts": self.capture.writer.restarts,
             "writer_pid": self.capture.writer.process.pid if self.capture.writer.process is not None else None,

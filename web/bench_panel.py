@@ -194,6 +194,15 @@ def _page_to_page(base: str, a, b, n_changes: int) -> tuple[list[float], list[fl
     return shown, applied
 
 
+def _during(srv, work) -> dict:
+    """The loop's figures while ``work()`` runs, its wall time (``work_s`` [s]) and what it returns."""
+    with Probe(srv.base, srv.proc.pid) as probe:
+        t0 = time.perf_counter()
+        extra = work() or {}
+        wall = time.perf_counter() - t0
+    return {**probe.figures(), "work_s": wall, **extra}
+
+
 def _work(srv, page, seconds: float) -> dict:
     """The work a user starts from the page, each with the loop's lateness while it runs."""
     base = srv.base
@@ -209,32 +218,30 @@ def _work(srv, page, seconds: float) -> dict:
     page.get_by_role("tab", name="Trace").first.click()
     page.get_by_role("button", name="Refresh list").click()
     time.sleep(1.0)
-    with Probe(base, srv.proc.pid) as probe:
-        t0 = time.perf_counter()
+
+    def download() -> None:
         with page.expect_download(timeout=120_000):
             page.get_by_role("button", name="Download CSV").click()
-        wall = time.perf_counter() - t0
-    out["csv_download"] = {**probe.figures(), "work_s": wall}
-    with Probe(base, srv.proc.pid) as probe:
-        t0 = time.perf_counter()
+
+    def view() -> None:
         page.get_by_role("button", name="Open in viewer").click()
         page.get_by_text("recording viewer").wait_for(timeout=120_000)
-        wall = time.perf_counter() - t0
-    out["viewer"] = {**probe.figures(), "work_s": wall}
-    with Probe(base, srv.proc.pid) as probe:
-        t0 = time.perf_counter()
+
+    def diagnose() -> dict:
         job = httpx.post(f"{base}/api/diagnoses", json={"recording": c["recording"]}).json()
         while (j := httpx.get(f"{base}/api/diagnoses/{job['id']}").json())["state"] in ("queued", "running"):
             time.sleep(0.5)
-        wall = time.perf_counter() - t0
-    out["diagnosis"] = {**probe.figures(), "work_s": wall, "job": j["state"]}
-    page.get_by_role("tab", name="Sweeps").first.click()
-    with Probe(base, srv.proc.pid) as probe:
-        t0 = time.perf_counter()
+        return {"job": j["state"]}
+
+    def sweep() -> None:
         page.get_by_role("button", name="Run sweep").click()
         page.get_by_text("points in").wait_for(timeout=300_000)
-        wall = time.perf_counter() - t0
-    out["sweep"] = {**probe.figures(), "work_s": wall}
+
+    out["csv_download"] = _during(srv, download)
+    out["viewer"] = _during(srv, view)
+    out["diagnosis"] = _during(srv, diagnose)
+    page.get_by_role("tab", name="Sweeps").first.click()
+    out["sweep"] = _during(srv, sweep)
     page.get_by_role("tab", name="Experiment").first.click()
     return out
 

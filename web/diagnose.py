@@ -237,13 +237,13 @@ class DiagnoseTab:
             return
         try:
             inf = self.ctx.offload(informed_from_diagnosis, self._doc)
-            doc = cm.InformedDoc.model_validate(inf.to_json())
+            give, track = cm.compensation_commands(inf)
         except (StribeckError, ValidationError) as exc:
             self.ctx.notify(e.client, "Refused", f"no compensation from this diagnosis: {exc}")
             return
-        if self.ctx.send(e.client, cm.SetInformedOp(op="set_informed", informed=doc)) is None:
+        if self.ctx.send(e.client, give) is None:
             return
-        if self.ctx.send(e.client, cm.ModeOp(op="mode", mode="track", controller="nfl_informed")) is not None:
+        if self.ctx.send(e.client, track) is not None:
             fed = ", ".join(inf.effects) or "nothing found to feed forward"
             self.ctx.notify(e.client, "Diagnose", f"tracking with nfl_informed (feed-forward: {fed})", error=False)
 

@@ -106,25 +106,21 @@ def _raw_processes(spec_text: str, n: int) -> dict:
     from concurrent.futures import ProcessPoolExecutor
 
     from core.sweep.engine import batches, point_cost_s
-    from core.sweep.tasks import MALLOC_ENV, THREAD_ENV, run_batch
+    from core.sweep.tasks import MALLOC_ENV, THREAD_ENV, environ, run_batch
 
     spec = parse_spec(spec_text, "bench-sweep")
     cut = batches(spec.points(), point_cost_s(spec), n)
-    saved = {k: os.environ.get(k) for k in {**THREAD_ENV, **MALLOC_ENV}}
-    os.environ.update({**THREAD_ENV, **MALLOC_ENV})  # inherited by the spawned processes, as in Dask's
-    try:
-        with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=_warm_process,
-                                 initargs=(spec_text,)) as pool:  # fmt: skip
-            list(pool.map(_warm_process, [spec_text] * n))
-            t0 = time.perf_counter()
-            rows = [r for part in pool.map(run_batch, [spec] * len(cut), cut) for r in part]
-            wall = time.perf_counter() - t0
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    # the environment first: the spawned processes inherit it, as Dask's do
+    with (
+        environ({**THREAD_ENV, **MALLOC_ENV}),
+        ProcessPoolExecutor(
+            n, mp_context=mp.get_context("spawn"), initializer=_warm_process, initargs=(spec_text,)
+        ) as pool,
+    ):
+        list(pool.map(_warm_process, [spec_text] * n))
+        t0 = time.perf_counter()
+        rows = [r for part in pool.map(run_batch, [spec] * len(cut), cut) for r in part]
+        wall = time.perf_counter() - t0
     return {"processes": n, "wall_s": wall, "points_per_s": len(rows) / wall}
 
 
@@ -134,17 +130,7 @@ def _batched(rigs: int) -> dict:
     from core.sweep.batched import track_many_rms, track_one_rms
 
     kv = np.linspace(300.0, 1500.0, rigs)
-    # The engine runs above left NUMBA_NUM_THREADS=1 in this process's environment for their
-    # workers; numba rereads it at each compilation and refuses a value other than the pool's.
-    saved = os.environ.get("NUMBA_NUM_THREADS")
-    os.environ["NUMBA_NUM_THREADS"] = str(numba.config.NUMBA_NUM_THREADS)
-    try:
-        track_many_rms(kv[:2])  # compile (or load from numba's cache)
-    finally:
-        if saved is None:
-            os.environ.pop("NUMBA_NUM_THREADS", None)
-        else:
-            os.environ["NUMBA_NUM_THREADS"] = saved
+    track_many_rms(kv[:2])  # compile (or load from numba's cache)
     track_one_rms(float(kv[0]))
     t0 = time.perf_counter()
     one = np.array([track_one_rms(float(k)) for k in kv])

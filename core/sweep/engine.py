@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from core.errors import StribeckError
 from core.sweep.spec import Point, SweepSpec
 from core.sweep.store import ResultStore
-from core.sweep.tasks import MALLOC_ENV, THREAD_ENV, pin_threads, run_batch
+from core.sweep.tasks import MALLOC_ENV, THREAD_ENV, environ, pin_threads, run_batch
 
 CONNECT_TIMEOUT_S = 5.0
 """an unreachable --scheduler is an error after this long [s]"""
@@ -104,19 +104,20 @@ def _client(scheduler: str | None, workers: int | None):
     n = workers or os.cpu_count() or 1
     # set before a worker process starts: glibc and the thread pools read them at start-up.
     # The nanny prefers a variable already in this process's environment (where an earlier
-    # cluster's nanny leaves its own): ours go there too.
-    environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **THREAD_ENV, **MALLOC_ENV}
-    os.environ.update({**THREAD_ENV, **MALLOC_ENV})
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
-        )
-    client = Client(cluster)
-    try:
-        yield client
-    finally:
-        client.close()
-        cluster.close()
+    # cluster's nanny leaves its own): ours go there too, for the cluster's lifetime (a worker
+    # the nanny restarts reads them again).
+    spawn_env = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **THREAD_ENV, **MALLOC_ENV}
+    with environ({**THREAD_ENV, **MALLOC_ENV}):
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn_env}):
+            cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+            )
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+            cluster.close()
 
 
 @dataclass

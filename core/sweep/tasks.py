@@ -8,6 +8,7 @@ with its ``error``; a protective trip is a result (``trip``), not an error.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import socket
@@ -29,6 +30,24 @@ glibc raising its mmap threshold: every 4 MB column of a 20-cycle trace is then 
 in and unmapped again: 20 track points took 1.63 s in such a worker, 1.19 s in a plain
 process (twice the page faults). Arrays below 32 MiB come from the heap, which keeps up to
 128 MiB free."""
+
+
+@contextlib.contextmanager
+def environ(values: dict[str, str]):
+    """``values`` in this process's environment meanwhile (what the worker processes started
+    meanwhile inherit); each variable as it was afterwards. Left behind, NUMBA_NUM_THREADS=1
+    breaks this process's next compilation of a parallel function: numba rereads it then and
+    refuses a value other than its launched pool's."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def pin_threads(torch_too: bool = True) -> None:
