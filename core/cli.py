@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from core.errors import StribeckError
+from core.names import PROTOCOLS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -264,7 +265,9 @@ def cmd_soak(args) -> None:
     from server.soak import format_soak, soak
 
     say = (lambda line: None) if args.json else (lambda line: print(line, flush=True))
-    d = soak(minutes=args.minutes, seed=args.seed, browser=not args.no_browser, progress=say)
+    d = soak(
+        minutes=args.minutes, seed=args.seed, browser=not args.no_browser, progress=say, trace_memory=args.trace_memory
+    )
     _emit(args, d, format_soak(d))
 
 
@@ -355,11 +358,16 @@ def cmd_gap_benchmark(args) -> None:
         from core.sweep.gap import gap_benchmark_dask
 
         d = gap_benchmark_dask(
-            seed=args.seed, cases=args.cases, scheduler=args.scheduler, workers=args.workers, progress=not args.json
+            seed=args.seed,
+            cases=args.cases,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.json,
+            probe=args.probe,
         )
         _emit(args, d, format_benchmark(d) + f"\nengine: {d['engine']['scheduler']}, {d['engine']['workers']} workers")
         return
-    d = gap_benchmark(seed=args.seed, cases=args.cases, progress=not args.json)
+    d = gap_benchmark(seed=args.seed, cases=args.cases, progress=not args.json, probe=args.probe)
     _emit(args, d, format_benchmark(d))
 
 
@@ -472,9 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     _rig_options(s)
     s = add("record", cmd_record, "run a protocol headless and write what the rig's logger records")
     _rig_options(s)
-    s.add_argument(
-        "--protocol", choices=("gap-probe", "tracking", "identify"), required=True, help="what the recorded run does"
-    )
+    s.add_argument("--protocol", choices=PROTOCOLS, required=True, help="what the recorded run does")
     s.add_argument("--rate", type=float, default=1000.0, help="sample rate [Hz], interval means, up to 10000")
     s.add_argument("--label", action="store_true", help="write the effects and their parameters into the metadata")
     s.add_argument("--out", metavar="FILE", help="FILE.csv (interchange CSV) or FILE.mcap")
@@ -491,6 +497,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = add("gap-benchmark", cmd_gap_benchmark, "the diagnosis on stand-in recordings whose effect it is not told")
     s.add_argument("--seed", type=int, default=1, help="seed of the cases (the thresholds were set on seed 1000)")
     s.add_argument("--cases", type=int, default=2, help="draws of each effect (and null cases)")
+    s.add_argument(
+        "--probe",
+        choices=("gap-probe", "gap-probe-slow"),
+        default="gap-probe",
+        help="the protocol of the gap-probe cases (gap-probe adds null slow probes for F_S and omega_s)",
+    )
     s.add_argument("--scheduler", metavar="tcp://HOST:8786", help="run the cases on this Dask cluster")
     s.add_argument("--workers", type=_positive_int, help="run the cases on a local Dask cluster of N worker processes")
     s = add("sweep", cmd_sweep, "run a grid or random design of track / diagnose tasks on Dask into a Parquet dataset")
@@ -556,6 +568,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--minutes", type=float, default=60.0, help="how long [min] (5 for a quick look)")
     s.add_argument("--seed", type=int, default=0, help="seed of the clients' comings and goings")
     s.add_argument("--no-browser", action="store_true", help="without the panel browser")
+    s.add_argument(
+        "--trace-memory",
+        action="store_true",
+        help="run the server under tracemalloc and list where its traced memory grew after the first minute",
+    )
     return p
 
 

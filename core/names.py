@@ -21,5 +21,8 @@ CAPTURE_SIGNALS = ("u", "omega", "omega_ref", "theta", "theta_ref", "x", "i", "f
 CONTROLLERS = ("open_loop", "pi", "pid", "nfl", "nfl_adaptive", "lugre", "nfl_informed")
 """what a user chooses; ``nfl_informed`` is the NFL (its gains) with a compensation from a diagnosis"""
 MODES = ("idle", "identify", "train", "track")
+PROTOCOLS = ("gap-probe", "gap-probe-slow", "tracking", "identify")
+"""the standard recordings: RIG.md's three and the project's ``gap-probe-slow``
+(:mod:`core.experiments.protocols`)"""
 REFERENCES = ("paper", "sine", "constant", "step")
 GAIN_SET_NAMES = {"sim": "paper-sim", "exp": "paper-exp"}

@@ -8,11 +8,13 @@ thread. All websocket tasks run on the event loop thread, as does the envelope c
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures as cf
 import contextlib
 import hmac
 import json
 import logging
 import math
+import threading
 from collections.abc import Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
@@ -135,10 +137,27 @@ async def _trim_heap_every(period_s: float) -> None:
         await asyncio.to_thread(procstat.trim_heap)
 
 
+IO_THREADS = 2
+"""threads of the event loop's executor (a CSV download, an upload, the heap's trim, a lateness
+window), all started with the server"""
+
+
+def started_pool(n: int, name: str) -> cf.ThreadPoolExecutor:
+    """A pool of ``n`` threads, every one started now. A pool started on demand adds a thread
+    whenever all of its threads are busy, and its threads never end: under load the server's
+    thread count grew by one an hour into a soak. This one's count is fixed from the start."""
+    pool = cf.ThreadPoolExecutor(n, thread_name_prefix=name)
+    barrier = threading.Barrier(n)
+    for f in [pool.submit(barrier.wait, 10.0) for _ in range(n)]:
+        f.result()
+    return pool
+
+
 def create_app(cfg: ServeConfig) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         hub = Hub()
+        asyncio.get_running_loop().set_default_executor(started_pool(IO_THREADS, "server-io"))
         cfg.recordings.mkdir(parents=True, exist_ok=True)
         app.state.recovered = recover_partials(cfg.recordings)  # captures cut short by a crash
         if cfg.loop == "process":
@@ -189,7 +208,7 @@ def create_app(cfg: ServeConfig) -> FastAPI:
             return True
         return header is not None and hmac.compare_digest(header.encode(), f"Bearer {cfg.token}".encode())
 
-    def require_token(request: Request) -> None:
+    async def require_token(request: Request) -> None:  # async: a plain def would run on a pool thread
         if not authorized(request.headers.get("authorization")):
             raise HTTPException(401, "this server needs a token for commands: Authorization: Bearer <token>")
 

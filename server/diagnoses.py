@@ -25,7 +25,8 @@ MAX_WAITING = 4
 KEEP_DONE = 16
 """finished jobs kept (the oldest are dropped, with their reports)"""
 KEEP_SERIES = 2
-"""finished jobs whose signals (for the panel's plots, megabytes each) are kept in memory"""
+"""finished jobs whose plot series (:func:`core.diagnosis.worker.plot_series`, a quarter MB each)
+are kept in memory"""
 
 
 class QueueFullError(StribeckError):
@@ -107,7 +108,8 @@ class Diagnoses:
             return self._jobs[max(self._jobs)].public() if self._jobs else None
 
     def series(self, job_id: int) -> dict | None:
-        """The finished job's signals for plotting (the arrays are not copied: read only)."""
+        """The finished job's plot series (``core.diagnosis.worker.plot_series``; the arrays are
+        not copied: read only)."""
         with self._lock:
             job = self._jobs.get(job_id)
             return None if job is None else job.series
@@ -194,7 +196,7 @@ class Diagnoses:
                 report_dir=report,
                 started=started,
             )
-            series = doc.pop("_series", None) or {}
+            series = doc.pop("_plot", None) or {"residual": None, "loop": None}
             doc.pop("report", None)
             state, result = "done", doc
         except CancelledError:

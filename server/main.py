@@ -9,6 +9,7 @@ import os
 import signal
 import socket
 import sys
+import tracemalloc
 from pathlib import Path
 
 import uvicorn
@@ -83,6 +84,8 @@ def serve(args, panel=None) -> int:
     procstat.fix_mmap_threshold()
     if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` writes every thread's stack to stderr
         faulthandler.register(signal.SIGUSR1, all_threads=True)
+    if hasattr(signal, "SIGUSR2") and tracemalloc.is_tracing():  # where traced memory grew
+        signal.signal(signal.SIGUSR2, procstat.report_memory_growth)
     token = args.token or os.environ.get("STRIBECK_TOKEN") or None
     cfg = ServeConfig(
         host=args.host,

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import os
+import sys
 import threading
 from pathlib import Path
 
@@ -219,3 +220,32 @@ def freeze_after_full_collections() -> None:
             gc.freeze()
 
     gc.callbacks.append(frozen)
+
+
+_BASELINE: list = []
+MEMORY_TOP = 15
+"""places listed by :func:`report_memory_growth`"""
+
+
+def report_memory_growth(signum=None, frame=None) -> None:
+    """A SIGUSR2 handler for a server whose allocations tracemalloc traces (``PYTHONTRACEMALLOC=N``,
+    as ``stribeck soak --trace-memory`` starts it): the first call keeps a snapshot, each later
+    one writes to stderr the MEMORY_TOP places (file:line, by traceback) whose traced memory grew
+    most since it, one ``tracemalloc:`` line each, then the traced total. Memory that RSS holds
+    and these lines do not show is outside Python's allocators (a C library's) or free space the
+    heap keeps."""
+    import tracemalloc
+
+    if not tracemalloc.is_tracing():
+        return
+    snap = tracemalloc.take_snapshot().filter_traces([tracemalloc.Filter(False, tracemalloc.__file__)])
+    if not _BASELINE:
+        _BASELINE.append(snap)
+        print("tracemalloc: baseline taken", file=sys.stderr, flush=True)
+        return
+    for stat in snap.compare_to(_BASELINE[0], "traceback")[:MEMORY_TOP]:
+        where = " <- ".join(f"{Path(f.filename).name}:{f.lineno}" for f in stat.traceback[:4])
+        print(f"tracemalloc: {stat.size_diff / 2**20:+.2f} MB ({stat.count_diff:+d} blocks) {where}",
+              file=sys.stderr, flush=True)  # fmt: skip
+    now, peak = tracemalloc.get_traced_memory()
+    print(f"tracemalloc: traced {now / 2**20:.1f} MB now, {peak / 2**20:.1f} MB at peak", file=sys.stderr, flush=True)

@@ -179,7 +179,38 @@ def _diagnosable(folder: Path) -> str:
     return "soak-cogging.csv"
 
 
-def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=print) -> dict:
+TRACE_FRAMES = 3
+"""traceback depth of ``--trace-memory``'s tracemalloc (PYTHONTRACEMALLOC)"""
+
+
+def _memory_growth(srv, wait_s: float = 300.0) -> list[str]:
+    """Ask the server for its traced memory's growth (SIGUSR2, ``procstat.report_memory_growth``)
+    and return the lines it wrote to its log (a snapshot of a traced server takes a while: on this
+    2-core machine, loaded, more than 30 s)."""
+    log = srv.folder / "server.log"
+    before = log.read_text(errors="replace").count("tracemalloc: traced")
+    os.kill(srv.proc.pid, signal.SIGUSR2)
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        text = log.read_text(errors="replace")
+        if text.count("tracemalloc: traced") > before:
+            last = text.rsplit("tracemalloc: baseline taken", 1)[-1]
+            block = [ln for ln in last.splitlines() if ln.startswith("tracemalloc:")]
+            return block[-(procstat.MEMORY_TOP + 1) :]
+        time.sleep(0.5)
+    return ["tracemalloc: no answer from the server"]
+
+
+def _job_running(http, base: str, jobs: list[int]) -> bool:
+    """Whether the newest diagnosis job still waits or runs."""
+    return any(http.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:])
+
+
+def soak(
+    minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=print, trace_memory: bool = False
+) -> dict:
+    """The soak (see the module); ``trace_memory``: the server runs under tracemalloc, and says
+    where its traced memory grew between the first minute and the last (``memory_growth``)."""
     from core.errors import DataError
     from core.recording.mcap_io import read_recording
 
@@ -191,7 +222,9 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
     use_browser = browser and Path(CHROMIUM).exists()
     stop = threading.Event()
     http = httpx.Client(timeout=60)  # a loaded machine answers slowly; a slow answer is not the soak's end
-    with serve_process(panel=use_browser, folder=folder) as srv, http, _stacks_on_timeout(srv):
+    env = {"PYTHONTRACEMALLOC": str(TRACE_FRAMES)} if trace_memory else None
+    growth: list[str] | None = None
+    with serve_process(panel=use_browser, folder=folder, env=env) as srv, http, _stacks_on_timeout(srv):
         base = srv.base
         http.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
         ws_url = base.replace("http", "ws") + "/ws"
@@ -202,83 +235,89 @@ def soak(minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=pr
             workers.append(threading.Thread(target=_browser, args=(srv.panel, stop, ready), daemon=True))
         for w in workers:
             w.start()
-        if use_browser and not ready.wait(180):
-            raise StribeckError(f"the soak's panel browser ({CHROMIUM}) did not connect to {srv.panel} within 180 s")
-        minutes_out: list[dict] = []
-        checked: set[str] = set()
-        unreadable: list[str] = []
-        captures = lost = 0
-        t_start = time.monotonic()
-        next_capture = next_diag = t_start
-        blocks0 = http.get(f"{base}/api/state").json()["blocks"]
-        jobs: list[int] = []
-        for minute in range(1, int(np.ceil(minutes)) + 1):
-            end = t_start + 60.0 * min(minute, minutes)
-            diag_in_minute = False
-            while (now := time.monotonic()) < end:
-                if now >= next_capture:
-                    http.post(
-                        f"{base}/api/captures",
-                        json={"signals": ["omega", "omega_ref", "u", "x"], "length_s": 2.0, "label": "soak"},
-                    ).raise_for_status()
-                    next_capture += CAPTURE_EVERY_S
-                if now >= next_diag:
-                    jobs.append(http.post(f"{base}/api/diagnoses", json={"recording": diag}).json()["id"])
-                    next_diag += DIAGNOSIS_EVERY_S
-                    diag_in_minute = True
-                running = any(
-                    http.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:]
+        try:
+            if use_browser and not ready.wait(180):
+                raise StribeckError(
+                    f"the soak's panel browser ({CHROMIUM}) did not connect to {srv.panel} within 180 s"
                 )
-                diag_in_minute = diag_in_minute or running
-                time.sleep(0.5)
-            st = http.get(f"{base}/api/state").json()
-            lat = http.get(f"{base}/api/loop/lateness", params={"blocks": st["blocks"] - blocks0}).json()
-            blocks0 = st["blocks"]
-            for c in st["captures"]:
-                if c["state"] in ("done", "failed", "cancelled") and c["id"] not in checked:
-                    checked.add(c["id"])
-                    captures += 1
-                    lost += c["samples_lost"]
-                    for name in c["recordings"]:
-                        try:
-                            read_recording(folder / "recordings" / name)
-                        except DataError:
-                            unreadable.append(name)
-                        (folder / "recordings" / name).unlink(missing_ok=True)  # keep the folder small
-            pids = procstat.tree(srv.proc.pid)
-            children = [p for p in pids if p != srv.proc.pid]
-            server = _proc(srv.proc.pid)
-            busy = any(
-                http.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:]
-            )
-            row = {
-                "minute": minute,
-                "rss_mb": server["rss"] / 2**20,
-                "fds": server["fds"],
-                "sockets": server["sockets"],
-                "threads": server["threads"],
-                "children_rss_mb": sum(_proc(p)["rss"] for p in children) / 2**20,
-                "children": None if busy else len(children),
-                "lateness_p99_ms": lat.get("p99_ms"),
-                "lateness_max_ms": lat.get("max_ms"),
-                "lateness_max_without_steal_ms": lat.get("max_ms_without_steal"),
-                "host_steal_ms_per_s": lat.get("steal_ms", 0.0) / 60.0,
-                "diagnosis": diag_in_minute,
-                "captures": captures,
-                "unreadable": len(unreadable),
-                "samples_lost": lost,
-                "writer_restarts": st["writer_restarts"],
-            }
-            # what the threads are, at the first minute and whenever their number changes
-            if minute == 1 or row["threads"] != minutes_out[-1]["threads"]:
-                row["thread_kinds"] = thread_kinds(srv.folder / "server.log", srv.proc.pid)
-            minutes_out.append(row)
-            progress(_row(row))
-        stop.set()
-        for w in workers:
-            w.join(15)
+            minutes_out: list[dict] = []
+            checked: set[str] = set()
+            unreadable: list[str] = []
+            captures = lost = 0
+            t_start = time.monotonic()
+            next_capture = next_diag = t_start
+            blocks0 = http.get(f"{base}/api/state").json()["blocks"]
+            jobs: list[int] = []
+            for minute in range(1, int(np.ceil(minutes)) + 1):
+                end = t_start + 60.0 * min(minute, minutes)
+                diag_in_minute = False
+                while (now := time.monotonic()) < end:
+                    if now >= next_capture:
+                        http.post(
+                            f"{base}/api/captures",
+                            json={"signals": ["omega", "omega_ref", "u", "x"], "length_s": 2.0, "label": "soak"},
+                        ).raise_for_status()
+                        next_capture += CAPTURE_EVERY_S
+                    if now >= next_diag:
+                        jobs.append(http.post(f"{base}/api/diagnoses", json={"recording": diag}).json()["id"])
+                        next_diag += DIAGNOSIS_EVERY_S
+                        diag_in_minute = True
+                    diag_in_minute = diag_in_minute or _job_running(http, base, jobs)
+                    time.sleep(0.5)
+                st = http.get(f"{base}/api/state").json()
+                lat = http.get(f"{base}/api/loop/lateness", params={"blocks": st["blocks"] - blocks0}).json()
+                blocks0 = st["blocks"]
+                for c in st["captures"]:
+                    if c["state"] in ("done", "failed", "cancelled") and c["id"] not in checked:
+                        checked.add(c["id"])
+                        captures += 1
+                        lost += c["samples_lost"]
+                        for name in c["recordings"]:
+                            try:
+                                read_recording(folder / "recordings" / name)
+                            except DataError:
+                                unreadable.append(name)
+                            (folder / "recordings" / name).unlink(missing_ok=True)  # keep the folder small
+                pids = procstat.tree(srv.proc.pid)
+                children = [p for p in pids if p != srv.proc.pid]
+                server = _proc(srv.proc.pid)
+                busy = _job_running(http, base, jobs)
+                row = {
+                    "minute": minute,
+                    "rss_mb": server["rss"] / 2**20,
+                    "fds": server["fds"],
+                    "sockets": server["sockets"],
+                    "threads": server["threads"],
+                    "children_rss_mb": sum(_proc(p)["rss"] for p in children) / 2**20,
+                    "children": None if busy else len(children),
+                    "lateness_p99_ms": lat.get("p99_ms"),
+                    "lateness_max_ms": lat.get("max_ms"),
+                    "lateness_max_without_steal_ms": lat.get("max_ms_without_steal"),
+                    "host_steal_ms_per_s": lat.get("steal_ms", 0.0) / 60.0,
+                    "diagnosis": diag_in_minute,
+                    "captures": captures,
+                    "unreadable": len(unreadable),
+                    "samples_lost": lost,
+                    "writer_restarts": st["writer_restarts"],
+                }
+                # what the threads are, at the first minute and whenever their number changes
+                if minute == 1 or row["threads"] != minutes_out[-1]["threads"]:
+                    row["thread_kinds"] = thread_kinds(srv.folder / "server.log", srv.proc.pid)
+                if trace_memory and minute == 1:
+                    os.kill(srv.proc.pid, signal.SIGUSR2)  # the baseline
+                minutes_out.append(row)
+                progress(_row(row))
+            if trace_memory:
+                growth = _memory_growth(srv)
+        finally:  # an error too ends the clients and the browser (its own session: no signal reaches it)
+            stop.set()
+            for w in workers:
+                w.join(15)
         sessions = sum(w.sessions for w in workers if isinstance(w, _Clients))
-    return _summary(minutes_out, sessions, unreadable, use_browser, minutes, seed)
+    out = _summary(minutes_out, sessions, unreadable, use_browser, minutes, seed)
+    if growth is not None:
+        out["memory_growth"] = growth
+    return out
 
 
 def _row(r: dict) -> str:
@@ -365,7 +404,7 @@ def format_soak(d: dict) -> str:
         + f"  lateness p99, worst minute: {_ms(d['lateness_p99_worst_quiet_ms'])} without a diagnosis (target < 2), "
         f"{_ms(d['lateness_p99_worst_with_diagnosis_ms'])} with one (target < 5)\n"
         f"  captures {d['captures']}, unreadable {len(d['unreadable'])}, samples lost {d['samples_lost']}; "
-        f"targets met: {d['meets_targets']}"
+        f"targets met: {d['meets_targets']}" + "".join(f"\n  {line}" for line in d.get("memory_growth") or ())
     )
 
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import socket
 import subprocess
@@ -45,9 +46,11 @@ class Served:
 
 
 @contextlib.contextmanager
-def serve_process(panel: bool = False, folder: Path | None = None, loop: str = "process") -> Iterator[Served]:
-    """Start the server, wait until it announces its ports, stop it with SIGTERM afterwards. Its
-    log (stderr) goes to ``folder/server.log``."""
+def serve_process(
+    panel: bool = False, folder: Path | None = None, loop: str = "process", env: dict | None = None
+) -> Iterator[Served]:
+    """Start the server (``env``: variables added to its environment), wait until it announces
+    its ports, stop it with SIGTERM afterwards. Its log (stderr) goes to ``folder/server.log``."""
     folder = Path(folder or tempfile.mkdtemp())
     folder.mkdir(parents=True, exist_ok=True)
     port = free_port()
@@ -66,7 +69,7 @@ def serve_process(panel: bool = False, folder: Path | None = None, loop: str = "
     cmd += ["--panel-port", str(free_port())] if panel else ["--no-panel"]
     cmd += ["--loop", loop]
     log = open(folder / "server.log", "w")  # noqa: SIM115 (closed below, after the process)
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, env={**os.environ, **(env or {})})
     try:
         api = panel_url = None
         while api is None or (panel and panel_url is None):  # viser prints a banner of its own too

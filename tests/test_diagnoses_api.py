@@ -199,3 +199,30 @@ def test_a_killed_worker_fails_its_job_with_a_reason_and_the_next_job_runs(srv):
         assert time.monotonic() < deadline, "the next job did not finish"
         time.sleep(0.3)
     assert j["state"] == "done" and j["result"]["top_effect"] == "cogging", j
+
+
+def test_a_finished_job_keeps_only_what_the_panel_draws():
+    """plot_series: a few thousand points a curve, standstill left out of the residual as in
+    the metric, instead of megabytes of signals held per job in the server's heap."""
+    import numpy as np
+
+    from core.diagnosis.worker import PLOT_POINTS, plot_series
+
+    n = 71_133
+    rng = np.random.default_rng(0)
+    t = np.arange(n) * 1e-3
+    series = {k: rng.normal(size=n) for k in ("u", "u_nominal", "u_after", "omega", "omega_sim_before")}
+    series |= {"t": t, "moving": rng.random(n) > 0.1, "omega_sim_after": rng.normal(size=n - 5)}
+    got = plot_series(series)
+    tr, before, after = got["residual"]
+    assert len(tr) <= PLOT_POINTS + 1 and len(tr) > PLOT_POINTS // 2
+    idx = np.searchsorted(t, tr)
+    assert np.all(series["moving"][idx])
+    np.testing.assert_array_equal(before, series["u"][idx] - series["u_nominal"][idx])
+    np.testing.assert_array_equal(after, series["u"][idx] - series["u_after"][idx])
+    tl, omega, sim_before, sim_after = got["loop"]
+    assert len(sim_before) == len(tl)
+    assert len(tl) == len(omega) == len(sim_after) <= PLOT_POINTS + 1 and tl[-1] <= t[n - 6]
+    assert sum(a.nbytes for part in got.values() for a in part) < 300_000
+    assert plot_series({"t": t, "u": series["u"], "u_nominal": series["u"]})["loop"] is None
+    assert plot_series({}) == {"residual": None, "loop": None}

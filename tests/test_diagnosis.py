@@ -71,6 +71,35 @@ def test_standstill_is_excluded_and_counted(null_probe):
     assert 0.4 < np.mean(rec.fit) < 0.6  # alternate segments
 
 
+def test_the_slow_probe_identifies_F_S_and_omega_s_within_five_per_cent():
+    """gap-probe-slow: the gap probe, then holds of +-0.3, 0.2, 0.1 rps under the PI. Steady
+    slow motion is not standstill, so the Stribeck curve below 0.5 rps is in the fit."""
+    sd = build_standin(None, (), seed=SEED)
+    tr = record("gap-probe-slow", sd, seed=SEED, label=True)
+    assert list(tr.meta["phases"]) == ["tracking", "sweep", "chirp", "slow holds"]
+    rec = prepare(tr)
+    a, b = tr.meta["phases"]["slow holds"]
+    holds = (rec.t > a + 0.5) & (rec.t < b) & (np.abs(rec.omega) < STANDSTILL_RPS)
+    assert np.mean(rec.moving[holds]) > 0.7  # the holds at 0.1 and 0.2 rps, past their steps
+    assert not np.any(rec.moving & (np.abs(rec.omega) < 0.05))
+    nom = fit_nominal(rec, rec.fit)
+    for name in ("F_S_A", "omega_s_rps", "F_C_A", "F_v_A_per_rps"):
+        assert getattr(nom, name) == pytest.approx(getattr(sd.friction, name), rel=0.05), name
+    # the plain gap probe's standstill is what it was: nothing below 0.25 rps moves there
+    plain = prepare(record("gap-probe", sd, seed=SEED))
+    assert not np.any(plain.moving & (np.abs(plain.omega) < STANDSTILL_RPS))
+    assert abs(fit_nominal(plain, plain.fit).omega_s_rps / sd.friction.omega_s_rps - 1.0) > 0.05  # why it exists
+
+
+def test_the_whole_diagnosis_runs_on_a_slow_probe_with_its_closed_loop():
+    e = make_effect("cogging", amplitude_A=0.018, per_rev=11, phase_rad=1.0)
+    doc = diagnose(record("gap-probe-slow", build_standin(None, (e,), seed=SEED), seed=SEED))
+    assert doc["top_effect"] == "cogging" and doc["recording"]["protocol"] == "gap-probe-slow"
+    cl = doc["closed_loop"]
+    assert cl["protocol"] == "gap-probe-slow" and cl["nrmse_after"] < cl["nrmse_before"]
+    assert any(loc["where"] == "|omega| 0.05-0.25 rps" for loc in doc["location_map"])
+
+
 def test_locations_put_a_position_bump_where_it_is(null_probe):
     rec = prepare(null_probe)
     x = rec.x
@@ -187,6 +216,8 @@ def test_withheld_effect_benchmark_small_seeded_run():
     assert s["top1_accuracy"] == 1.0
     assert s["median_heldout_shrink"] > 0.6
     assert s["confusion"]["none"]["none"] == 1
+    assert set(s["nominal_error_on_nulls"]) == {"gap-probe"} and s["slow_probe_nominal_error"] is None
+    assert {c["protocol"] for c in cases if c["kind"] == "null"} == {"gap-probe", "gap-probe-slow", "tracking"}
 
 
 def test_the_shortest_recording_is_counted_in_samples():

@@ -183,3 +183,50 @@ def test_the_remainder_names_the_drive_compliance_and_halves_the_held_out_error(
     errors = [t["heldout_force_error_with_it"] for t in rem["terms"]]
     assert errors[-1] == pytest.approx(rem["heldout_force_error"])
     assert all(t["unit"] and t["text"] for t in rem["terms"])
+
+
+def _write_csv(path: Path, cols: dict, opener=open) -> None:
+    names = list(cols)
+    with opener(path, "wt") as f:
+        f.write(",".join(names) + "\n")
+        for row in zip(*(cols[n] for n in names), strict=True):
+            f.write(",".join(repr(float(x)) for x in row) + "\n")
+
+
+@pytest.mark.skipif(not (REAL / "hsm150").is_dir(), reason="hsm150 data not found")
+def test_hsm150_remainder_finds_nothing_in_the_data_and_a_ripple_put_into_them(tmp_path):
+    """The remainder of the real runs: nothing the library carries to a held-out repeat. The
+    same runs with a 3-per-rev torque ripple of 4 mN m (a tenth of the Coulomb torque) added to
+    the measured torque: the remainder names the angle, the order and about the amplitude."""
+    import gzip
+
+    d = rd.diagnose_hsm150(REAL / "hsm150")
+    rem = d["remainder"]
+    assert rem["terms"] == [] and rem["finds"].startswith("nothing") and 0 < rem["heldout_rms"] < 0.05
+    assert rem["run_offset_std_Nm"] > 0 and len(rem["run_offsets_Nm"]) == 12
+    for f in sorted((REAL / "hsm150").glob("idf_*.csv.gz")):
+        c = rd._read_table(f, ("t_s", "pos_ref_rad", "pos_rad", "vel_rad_per_s", "torque_cmd_Nm", "torque_meas_Nm"))
+        c["torque_meas_Nm"] = c["torque_meas_Nm"] + 0.004 * np.cos(3 * c["pos_rad"] + 0.5)
+        _write_csv(tmp_path / f.name, c, gzip.open)
+    rem = rd.diagnose_hsm150(tmp_path)["remainder"]
+    ripple = [t for t in rem["terms"] if t["term"].endswith("(3 x angle)")]
+    assert ripple and all(t["variable"] == "angle" for t in ripple), rem["finds"]
+    assert math.hypot(*(t["coefficient"] for t in ripple)) == pytest.approx(0.004, rel=0.15)
+
+
+@pytest.mark.skipif(not (REAL / "rack_pinion_mnich").is_dir(), reason="rack-and-pinion data not found")
+def test_rack_pinion_remainder_is_small_in_the_stroke_and_finds_a_force_put_into_it(tmp_path):
+    """Little in the stroke's force beyond m a + Fc + Fv v holds on alternate segments; a force
+    rising by 40 N per second of the stroke, put into the force, comes out as 40 N/s more."""
+    src = REAL / "rack_pinion_mnich"
+    real = rd.diagnose_rack_pinion(src)["remainder"]
+    assert real["heldout_shrink"] < 0.2, real["finds"]
+    ni = rd._read_table(src / "ni_force_si.csv", ("t_s", "force_N", "force_raw_V", "input1_V"), min_rows=200)
+    ni["force_N"] = ni["force_N"] + 40.0 * (ni["t_s"] - ni["t_s"][0])
+    _write_csv(tmp_path / "ni_force_si.csv", ni)
+    (tmp_path / "mr_servo_si.csv").write_bytes((src / "mr_servo_si.csv").read_bytes())
+    rem = rd.diagnose_rack_pinion(tmp_path)["remainder"]
+    got = {t["term"]: t["coefficient"] for t in rem["terms"]}
+    was = {t["term"]: t["coefficient"] for t in real["terms"]}
+    assert "t" in got and got["t"] - was.get("t", 0.0) == pytest.approx(40.0, rel=0.1), rem["finds"]
+    assert rem["heldout_shrink"] > 0.3

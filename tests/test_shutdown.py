@@ -154,3 +154,25 @@ def test_a_stop_during_a_diagnosis_leaks_nothing(tmp_path):
         if proc.poll() is None:
             proc.kill()
     _stopped_clean(rc, log, [worker])
+
+
+def test_a_traced_server_says_where_its_memory_grew(tmp_path):
+    """Under PYTHONTRACEMALLOC (the soak's --trace-memory) SIGUSR2 first takes a baseline, then
+    writes where traced memory grew since, with the traced total; the server serves on and
+    stops clean."""
+    from server.soak import _memory_growth
+    from server.subprocess_server import serve_process
+
+    with serve_process(folder=tmp_path, env={"PYTHONTRACEMALLOC": "4"}) as srv:
+        os.kill(srv.proc.pid, signal.SIGUSR2)
+        deadline = time.monotonic() + 30
+        while "tracemalloc: baseline taken" not in (tmp_path / "server.log").read_text():
+            assert time.monotonic() < deadline, "no baseline"
+            time.sleep(0.2)
+        for _ in range(20):  # something to allocate
+            httpx.get(f"{srv.base}/api/state").raise_for_status()
+        lines = _memory_growth(srv)
+        assert lines[-1].startswith("tracemalloc: traced ") and " MB now, " in lines[-1], lines
+        assert any(" MB (" in ln and " blocks) " in ln and ".py:" in ln for ln in lines[:-1]), lines
+        httpx.get(f"{srv.base}/api/state").raise_for_status()
+    assert srv.proc.returncode == 0, (tmp_path / "server.log").read_text()[-2000:]

@@ -26,8 +26,6 @@ from web.plots import set_data, time_plot
 from web.text import md, num, png_rgb, table_html
 
 log = logging.getLogger("stribeck.panel")
-PLOT_POINTS = 4000
-"""the diagnosis plots are decimated to about this many points"""
 NONE = "(none)"
 
 
@@ -287,24 +285,13 @@ class DiagnoseTab:
         )
 
     def _plot(self, series: dict) -> None:
-        t, u = series.get("t"), series.get("u")
-        if t is None or u is None or series.get("u_nominal") is None:
-            self.residual.visible = self.loop.visible = False
-            return
-        moving = series.get("moving")
-        idx = np.arange(len(t)) if moving is None else np.flatnonzero(moving)
-        idx = idx[:: max(1, math.ceil(len(idx) / PLOT_POINTS))]  # standstill left out, as in the metric
-        after = series.get("u_after", series["u_nominal"])
-        set_data(self.residual, (t[idx], u[idx] - series["u_nominal"][idx], u[idx] - after[idx]))
-        self.residual.visible = True
-        k = max(1, math.ceil(len(t) / PLOT_POINTS))
-        sims = series.get("omega_sim_before"), series.get("omega_sim_after")
-        if sims[0] is None or sims[1] is None or series.get("omega") is None:
-            self.loop.visible = False
-            return
-        n = min(len(t), len(sims[0]), len(sims[1]))
-        set_data(self.loop, tuple(np.asarray(a[:n:k], float) for a in (t, series["omega"], *sims)))
-        self.loop.visible = True
+        residual, loop = series.get("residual"), series.get("loop")
+        self.residual.visible = residual is not None
+        if residual is not None:
+            set_data(self.residual, residual)
+        self.loop.visible = loop is not None
+        if loop is not None:
+            set_data(self.loop, loop)
 
     def _figures(self, job: dict) -> None:
         """The report's PNG figures in its order, with its captions, when it was written."""

@@ -30,7 +30,10 @@ TARGETS = {
     "pair_top2_rate": 0.80,
     "outside_catalogue_recall": 0.90,
     "false_outside_catalogue_rate": 0.05,
+    "slow_probe_nominal_error": 0.05,
 }
+NOMINAL_KEYS = ("F_S_A", "F_C_A", "omega_s_rps", "F_v_A_per_rps")
+"""the refit's parameters whose error against the unit's own curve a null case reports"""
 PAIRS = (
     ("cogging", "payload"),
     ("position_friction", "current_lag"),
@@ -61,20 +64,23 @@ def _tracking_draw(name: str, rng: np.random.Generator):
     return e
 
 
-def plan(seed: int, cases: int, outside: bool = True) -> list[dict]:
+def plan(seed: int, cases: int, outside: bool = True, probe: str = "gap-probe") -> list[dict]:
     """The cases: ``cases`` draws of each effect, ``cases`` nulls, the pairs and the tracking runs,
-    and (``outside``) ``cases`` draws of each test-only effect outside the catalogue (from a
-    generator of their own, so that the other cases stay what they were for a seed)."""
+    and (``outside``) ``cases`` draws of each test-only effect outside the catalogue, recorded
+    with ``probe`` (``gap-probe`` or ``gap-probe-slow``); with the plain probe also ``cases``
+    null slow probes, whose refit's F_S and omega_s the benchmark checks. The outside and slow
+    cases come from generators of their own, so that the other cases stay what they were for a
+    seed."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(cases):
-        out.append({"kind": "null", "protocol": "gap-probe", "effects": [], "seed": int(rng.integers(2**31))})
+        out.append({"kind": "null", "protocol": probe, "effects": [], "seed": int(rng.integers(2**31))})
         for name, cls in CATALOGUE.items():
-            out.append({"kind": "single", "protocol": "gap-probe", "effects": [cls.draw(rng)], "truth": name,
+            out.append({"kind": "single", "protocol": probe, "effects": [cls.draw(rng)], "truth": name,
                         "seed": int(rng.integers(2**31))})  # fmt: skip
     for a, b in PAIRS[: max(1, cases * 2) if cases < 4 else None]:
         pair = [CATALOGUE[a].draw(rng), CATALOGUE[b].draw(rng)]
-        out.append({"kind": "pair", "protocol": "gap-probe", "effects": pair, "seed": int(rng.integers(2**31))})
+        out.append({"kind": "pair", "protocol": probe, "effects": pair, "seed": int(rng.integers(2**31))})
     out.append({"kind": "null", "protocol": "tracking", "effects": [], "seed": int(rng.integers(2**31))})
     for name in TRACKING_EFFECTS[: max(2, cases * 2)]:
         out.append({"kind": "single", "protocol": "tracking", "effects": [_tracking_draw(name, rng)], "truth": name,
@@ -83,8 +89,13 @@ def plan(seed: int, cases: int, outside: bool = True) -> list[dict]:
         rng_out = np.random.default_rng([seed, 16])
         for _ in range(cases):
             for name, cls in OUTSIDE.items():
-                out.append({"kind": "outside", "protocol": "gap-probe", "effects": [cls.draw(rng_out)],
+                out.append({"kind": "outside", "protocol": probe, "effects": [cls.draw(rng_out)],
                             "truth": name, "seed": int(rng_out.integers(2**31))})  # fmt: skip
+    if probe == "gap-probe":
+        rng_slow = np.random.default_rng([seed, 3])
+        for _ in range(cases):
+            seed_slow = int(rng_slow.integers(2**31))
+            out.append({"kind": "null", "protocol": "gap-probe-slow", "effects": [], "seed": seed_slow})
     return out
 
 
@@ -119,6 +130,8 @@ def run_case(case: dict) -> dict:
         "after_over_floor": _ratio(doc["gap"]["after"], doc["gap"].get("null_floor")),
         "held_over_free": _ratio(doc["plausibility"]["gap_held"], doc["plausibility"]["gap_free"]),
         "verdict": doc["verdict"]["text"],
+        # the refit against the unit's own curve: relative error of each parameter
+        "nominal_error": {k: doc["nominal"]["refit"][k] / getattr(sd.friction, k) - 1.0 for k in NOMINAL_KEYS},
         "elapsed_s": elapsed,
     }
 
@@ -136,6 +149,22 @@ def _margins(results: list[dict]) -> dict:
             row[key] = [float(min(v)), float(max(v))] if v else None
         out[kind] = row
     return out
+
+
+def _nominal_errors(nulls: list[dict]) -> dict:
+    """By protocol: the largest |relative error| of each refit parameter over the null cases."""
+    out: dict = {}
+    for r in nulls:
+        if "nominal_error" in r:
+            row = out.setdefault(r["protocol"], {})
+            for k, v in r["nominal_error"].items():
+                row[k] = max(row.get(k, 0.0), abs(v))
+    return out
+
+
+def _worst_error(nulls: list[dict], protocol: str, keys: tuple[str, ...]) -> float | None:
+    v = [abs(r["nominal_error"][k]) for r in nulls if r["protocol"] == protocol and "nominal_error" in r for k in keys]
+    return float(max(v)) if v else None
 
 
 def summarize(results: list[dict]) -> dict:
@@ -166,6 +195,8 @@ def summarize(results: list[dict]) -> dict:
             float(np.mean([r["outside_catalogue"] for r in catalogue])) if catalogue else None
         ),
         "null_outside_catalogue_rate": float(np.mean([r["outside_catalogue"] for r in nulls])) if nulls else None,
+        "nominal_error_on_nulls": _nominal_errors(nulls),
+        "slow_probe_nominal_error": _worst_error(nulls, "gap-probe-slow", ("F_S_A", "omega_s_rps")),
         "threshold_margins": _margins(results),
         "confusion": confusion,
         "median_elapsed_s": float(np.median([r["elapsed_s"] for r in results])),
@@ -173,17 +204,28 @@ def summarize(results: list[dict]) -> dict:
     }
 
 
-def gap_benchmark(seed: int = 1, cases: int = 2, progress: bool = True) -> dict:
+def gap_benchmark(seed: int = 1, cases: int = 2, progress: bool = True, probe: str = "gap-probe") -> dict:
     import torch
 
     torch.set_num_threads(1)  # many small fits: threads only contend
-    todo = plan(seed, cases)
+    todo = plan(seed, cases, probe=probe)
     results = []
     for case in tqdm(todo, desc="gap-benchmark", unit="case", disable=not progress):
         results.append(run_case(case))
     out = summarize(results)
     out["seed"], out["tuning_seed"], out["cases"] = seed, TUNING_SEED, results
     return out
+
+
+def _nominal_lines(d: dict) -> list[str]:
+    lines = []
+    for protocol, row in (d.get("nominal_error_on_nulls") or {}).items():
+        txt = ", ".join(f"{'_'.join(k.split('_')[:2])} {100 * v:.2f} %" for k, v in row.items())
+        lines.append(f"  null refit, largest error ({protocol}): {txt}")
+    if d.get("slow_probe_nominal_error") is not None:
+        worst = 100 * d["slow_probe_nominal_error"]
+        lines.append(f"  ... F_S and omega_s on slow probes {worst:.2f} %   (target <= 5 %)")
+    return lines
 
 
 def format_benchmark(d: dict) -> str:
@@ -205,6 +247,7 @@ def format_benchmark(d: dict) -> str:
     lines += [
         f"  false outside_catalogue, catalogue cases {d['false_outside_catalogue_rate']:.3f}   (target <= 0.05)",
         f"  outside_catalogue on null cases  {d['null_outside_catalogue_rate']:.3f}   (target 0)",
+        *_nominal_lines(d),
         "confusion (rows: the effect recorded, columns: the top effect found):",
         " " * 20 + " ".join(f"{short[p]:>6s}" for p in labels),
     ]

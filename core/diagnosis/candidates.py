@@ -437,7 +437,7 @@ def cand_velocity_sensing(rec, nom, device="cpu"):
     tau = float(taus[k])
     w_true = _smooth(wt, 5)
     dw_true = np.gradient(w_true, rec.t)
-    ch = Channel("u", rec.u - J_PRIME * dw_true, np.abs(w_true) >= data.STANDSTILL_RPS)
+    ch = Channel("u", rec.u - J_PRIME * dw_true, data.moving_mask(w_true, rec.rate_hz, guard=0))
     X = friction_columns(w_true, nom.omega_s_rps)[None]
     _, pred = batched_lstsq(X, ch.y, rec.fit & ch.sel, device)
     u_hat = J_PRIME * dw_true + pred[0]

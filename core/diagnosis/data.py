@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import DataError
+from core.names import PROTOCOLS
 from core.params import NOMINAL_RIG
 from core.trace import Trace
 
@@ -29,6 +30,12 @@ is unknown there: those samples are left out of the current metric, and counted.
 STANDSTILL_GUARD = 1
 """... and so are this many samples either side of a standstill sample: their
 central-difference acceleration straddles the stop"""
+SLOW_RPS = 0.05
+STEADY_S = 0.05
+"""... except steady slow motion: a sample of SLOW_RPS <= |omega| < STANDSTILL_RPS moves when
+the velocity stays at or beyond SLOW_RPS in its direction for STEADY_S [s] either side (the
+slow holds of ``gap-probe-slow``; their friction has one sign). Passing through zero, tracking
+at 30 rps/s is below STANDSTILL_RPS for 8 ms, so on the other protocols nothing changes."""
 METRIC_LOWPASS_HZ = 150.0
 """the current residual is low-passed here (zero-phase) before its mean square is taken [Hz]:
 three times the gap probe's top frequency; above it the logger's velocity noise, differentiated
@@ -58,6 +65,20 @@ def load(path: str | Path) -> Trace:
         raise
 
 
+def moving_mask(omega: np.ndarray, rate_hz: float, guard: int = STANDSTILL_GUARD) -> np.ndarray:
+    """Samples of ``omega`` [rps] (at ``rate_hz`` [Hz]) away from standstill: |omega| >=
+    STANDSTILL_RPS or in steady slow motion, and not within ``guard`` samples of standstill."""
+    still = np.abs(omega) < STANDSTILL_RPS
+    if still.any():
+        w = 2 * max(1, round(STEADY_S * rate_hz)) + 1
+        for sign in (1.0, -1.0):
+            beyond = (sign * omega >= SLOW_RPS).astype(float)
+            still &= np.convolve(beyond, np.ones(w), mode="same") < w - 0.5
+    if guard:
+        still = np.convolve(still.astype(float), np.ones(2 * guard + 1), mode="same") > 0
+    return ~still
+
+
 @dataclass
 class Recording:
     """A checked recording at :data:`WORK_RATE_HZ` with its derived signals."""
@@ -77,17 +98,13 @@ class Recording:
     domega: np.ndarray = field(init=False)
     """d omega/dt by central differences [rps/s]"""
     moving: np.ndarray = field(init=False)
-    """|omega| >= STANDSTILL_RPS: where the metric is taken"""
+    """not at standstill (:func:`moving_mask`): where the metric is taken"""
     fit: np.ndarray = field(init=False)
     """the fitting part (alternate segments); ~fit is held out"""
 
     def __post_init__(self) -> None:
         self.domega = np.gradient(self.omega, self.t)
-        still = np.abs(self.omega) < STANDSTILL_RPS
-        if STANDSTILL_GUARD:
-            k = np.ones(2 * STANDSTILL_GUARD + 1)
-            still = np.convolve(still.astype(float), k, mode="same") > 0
-        self.moving = ~still
+        self.moving = moving_mask(self.omega, self.rate_hz)
         seg = np.floor((self.t - self.t[0]) / SEGMENT_S).astype(int)
         self.fit = seg % 2 == 0
 
@@ -102,7 +119,7 @@ class Recording:
     @property
     def protocol(self) -> str | None:
         p = self.meta.get("protocol") or None
-        return p if p in ("tracking", "identify", "gap-probe") else None
+        return p if p in PROTOCOLS else None
 
     def has(self, name: str) -> bool:
         return getattr(self, name) is not None

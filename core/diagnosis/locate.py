@@ -8,9 +8,9 @@ import itertools
 
 import numpy as np
 
-from core.diagnosis.data import STANDSTILL_RPS, Recording
+from core.diagnosis.data import SLOW_RPS, STANDSTILL_RPS, Recording
 
-VELOCITY_BANDS_RPS = (STANDSTILL_RPS, 0.5, 2.0, 5.0, 10.0, np.inf)
+VELOCITY_BANDS_RPS = (SLOW_RPS, STANDSTILL_RPS, 0.5, 2.0, 5.0, 10.0, np.inf)
 FREQUENCY_BANDS_HZ = (0.0, 1.0, 5.0, 20.0, 50.0, np.inf)
 REVERSAL_S = 0.03
 """samples this close to a sign change of omega are 'near reversals' [s]"""

@@ -73,6 +73,7 @@ class NominalFit:
             "J_prime_free_A_per_rps2": self.J_prime_free_A_per_rps2,
             "J_prime_free_std": self.J_prime_free_std,
             "fitted_above_rps": data.STANDSTILL_RPS,
+            "steady_from_rps": data.SLOW_RPS,
         }
 
 
@@ -109,7 +110,7 @@ def fit_nominal(rec: Recording, sel: np.ndarray, omega: np.ndarray | None = None
     """Re-identify F_S, F_C, omega_s, F_v and the offset on the samples ``sel``."""
     w = rec.omega if omega is None else omega
     dw = rec.domega if omega is None else np.gradient(w, rec.t)
-    m = sel & (np.abs(w) >= data.STANDSTILL_RPS)
+    m = sel & data.moving_mask(w, rec.rate_hz, guard=0)
     wm, y = w[m], rec.u[m] - J_PRIME * dw[m]
     grid = np.geomspace(0.03, 3.0, 25)
     k = int(np.argmin([_vp_ms(g, wm, y) for g in grid]))

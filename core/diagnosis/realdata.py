@@ -21,7 +21,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from core.diagnosis.nominal import lstsq
-from core.diagnosis.remainder import KEEP_WITHIN, MAX_TERMS, MIN_TERM_SHRINK, lagged
+from core.diagnosis.remainder import KEEP_WITHIN, MAX_TERMS, MIN_TERM_SHRINK, lagged, scaled, sparse_terms
 from core.errors import DataError
 
 EMPS_COLUMNS = ("t_s", "q_ref_m", "q_meas_m", "u_cmd_V", "force_N")
@@ -622,6 +622,99 @@ def _step_time_constant(t_s: np.ndarray, w: np.ndarray) -> tuple[float, float, f
     return float(res.x[0]), float(res.x[1]), float(res.x[2])
 
 
+def named_remainder(library: list[tuple[str, str, str, np.ndarray]], y: np.ndarray, fit, held, unit: str) -> dict:
+    """The remainder of a measured drive's residual ``y`` [``unit``]: the sparse set of the
+    named terms ``library`` ((term, variable, unit of the coefficient, column)) chosen on the
+    samples ``fit`` and scored on ``held`` (:func:`core.diagnosis.remainder.sparse_terms`), each
+    with its coefficient and its held-out shrink; ``finds`` says it in a sentence."""
+    X = np.column_stack([c for *_, c in library])
+    Z, scale = scaled(X, fit)
+    sp = sparse_terms(Z[fit], y[fit], Z[held], y[held])
+    rms = math.sqrt(float(np.mean(y[held] ** 2)))
+    out = {"library_size": len(library), "heldout_rms": rms, "terms": [], "heldout_shrink": 0.0}
+    if sp is None or not sp.keep:
+        out["finds"] = (
+            f"nothing: no term of the library ({len(library)} named terms) closes {MIN_TERM_SHRINK:.0%} of the "
+            f"held-out residual ({rms:.3g} {unit} rms)"
+        )
+        return out
+    for j, c in zip(sp.keep, sp.coef, strict=True):
+        term, variable, cunit, _ = library[j]
+        coef = float(c / scale[j])
+        out["terms"].append({"term": term, "variable": variable, "coefficient": coef, "unit": cunit,
+                             "text": f"{coef:.4g} {cunit}", "heldout_shrink": float(sp.shrink[j])})  # fmt: skip
+    out["heldout_shrink"] = float(1.0 - sp.ms_after / sp.ms_before)
+    out["finds"] = "; ".join(
+        f"{t['text']} ({t['term']}, held-out shrink {t['heldout_shrink']:.2f})" for t in out["terms"]
+    )
+    return out
+
+
+HSM_REMAINDER_HZ = 150.0
+"""the residual and the library are low-passed here (zero-phase) [Hz], as the rig's metric"""
+HSM_SLOW_HZ = 10.0
+"""the speed the inertia term reads is low-passed here [Hz]: the encoder's quantum differentiated
+twice is about 0.016 N m of noise at 150 Hz, the size of the residual itself (a step's time
+constant is over a second)"""
+HSM_ORDERS = tuple(range(1, 9))
+"""motor-angle harmonics in the remainder's library [per rev]"""
+
+
+def hsm150_remainder(raw: list[tuple[str, dict]], friction: dict, J_kgm2: float) -> dict:
+    """What the per-direction Coulomb + viscous torque and the inertia leave in the measured
+    torque of every run from the first steady state on: fitted on the repeats 1 and 2 of each
+    command, scored on repeat 3 (whole runs held out), against a library of motor-angle
+    harmonics (cogging, ripple), speed powers, time within the run and lagged acceleration.
+    Also the slow part (below 5 Hz): the mean residual of each run's last steady state."""
+    b, a = signal.butter(4, HSM_REMAINDER_HZ * 2.0 / 1000.0)
+    bs, as_ = signal.butter(2, HSM_SLOW_HZ * 2.0 / 1000.0)
+    ys, cols, held, offsets = [], [], [], {}
+    for name, c in raw:
+        t, pos, meas = c["t_s"], c["pos_rad"], c["torque_meas_Nm"]
+        w = signal.filtfilt(bs, as_, np.gradient(pos, t))
+        dw = np.gradient(w, t)
+        sg = float(np.sign(w[-1]))
+        fr = friction["positive" if sg > 0 else "negative"]
+        r = signal.filtfilt(b, a, meas) - (J_kgm2 * dw + sg * (fr["Tc_Nm"] + fr["B_Nms_per_rad"] * np.abs(w)))
+        first_level = np.abs(w[(t > t[-1] / 2 - 3.0) & (t < t[-1] / 2)]).mean()
+        use = np.arange(t.size) >= int(np.argmax(np.abs(w) >= 0.9 * first_level))  # from the first steady state on
+        offsets[name] = float(r[t > t[-1] - 3.0].mean())
+        s = np.sign(w)
+        lib = []
+        for k in HSM_ORDERS:
+            lib += [(f"cos({k} x angle)", "angle", f"N m, {k} per motor rev", np.cos(k * pos)),
+                    (f"sin({k} x angle)", "angle", f"N m, {k} per motor rev", np.sin(k * pos))]  # fmt: skip
+        lib += [
+            ("w*|w|", "speed", "N m per (rad/s)^2 (a drag growing with the square of the speed)", w * np.abs(w)),
+            ("w^3", "speed", "N m per (rad/s)^3", w**3),
+            ("sign(w)*sqrt|w|", "speed", "N m per sqrt(rad/s), against the motion", s * np.sqrt(np.abs(w))),
+            ("t", "time", "N m per s of the run, both directions", t - t[0]),
+            ("t*sign(w)", "time", "N m per s of the run, against the motion", (t - t[0]) * s),
+            ("dw/dt", "acceleration", "kg m^2 (inertia beyond the estimate)", dw),
+            ("dw/dt(t-2 ms)", "acceleration", "kg m^2, 2 ms late", lagged(dw, 2)),
+            ("dw/dt(t-5 ms)", "acceleration", "kg m^2, 5 ms late", lagged(dw, 5)),
+        ]
+        cols.append(np.column_stack([signal.filtfilt(b, a, col) for *_, col in lib])[use])
+        ys.append(r[use])
+        held.append(np.full(int(use.sum()), name.endswith("_3")))
+    lib_all = [(n, v, u, col) for (n, v, u, _), col in zip(lib, np.vstack(cols).T, strict=True)]  # the same names
+    h = np.concatenate(held)
+    out = named_remainder(lib_all, np.concatenate(ys), ~h, h, "N m")
+    vals = np.array(list(offsets.values()))
+    out["run_offsets_Nm"] = offsets
+    out["run_offset_std_Nm"] = float(vals.std(ddof=1)) if vals.size > 1 else None
+    if out["run_offset_std_Nm"] is not None:
+        out["finds"] += (
+            f"; the last steady state's mean residual differs from run to run by {1e3 * out['run_offset_std_Nm']:.2g}"
+            " mN m (std over the runs), which no term of the library can carry to a held-out repeat"
+        )
+    out["choice"] = (
+        f"OMP (scikit-learn) on repeats 1 and 2, the number of terms on repeat 3; residual and terms low-passed "
+        f"at {HSM_REMAINDER_HZ:g} Hz; the inertia term's speed at {HSM_SLOW_HZ:g} Hz"
+    )
+    return out
+
+
 HSM_COLUMNS = ("t_s", "vel_rad_per_s", "torque_cmd_Nm", "torque_meas_Nm")
 
 
@@ -632,9 +725,10 @@ def diagnose_hsm150(folder, window_s: float = 3.0) -> dict:
     files = sorted(Path(folder).glob("idf_*.csv.gz"))
     if not files:
         raise DataError(f"{folder}: no idf_*.csv.gz runs")
-    runs = []
+    runs, raw = [], []
     for f in files:
-        c = _read_table(f, HSM_COLUMNS)
+        c = _read_table(f, (*HSM_COLUMNS, "pos_rad"))
+        raw.append((f.name.removesuffix(".csv.gz"), c))
         t, w, cmd, meas = (c[k] for k in HSM_COLUMNS)
         k = int(np.flatnonzero(np.diff(cmd) != 0)[0]) + 1
         t_step = float(t[k])
@@ -707,6 +801,7 @@ def diagnose_hsm150(folder, window_s: float = 3.0) -> dict:
             "with the commanded torque step in J_from_cmd",
         },
         "scatter_by_command": scatter,
+        "remainder": hsm150_remainder(raw, friction, float(J.mean())) if len(friction) == 2 else None,
         "reference_figures": {
             "J_catalog_kgm2": 1.2e-4,
             "B_catalog_Nms_per_rad": 7.03e-5,
@@ -754,6 +849,46 @@ RACK_MASS_KG = 24.7  # the repository's reduced moving mass
 RACK_SHIFT_S = 0.004  # the repository's alignment of the NI logger to the servo log
 
 
+RACK_SEGMENT_S = 0.05
+"""the single stroke's fitting and held-out parts alternate in segments of this length [s]"""
+
+
+def rack_remainder(t, v, acc, force, fit: dict, v_min_m_per_s: float) -> dict:
+    """What ``F = m a + Fc + Fv v`` (``fit``, mass free) leaves in the stroke's force over
+    ``v > v_min_m_per_s``: the remainder's library (speed powers, low-speed terms, jerk, lagged
+    acceleration and speed, time), each with its part along the refit's own columns taken out,
+    fitted on alternate RACK_SEGMENT_S segments, scored on the others. In one stroke position,
+    time and speed map onto each other: a speed term here may be a position or time effect."""
+    dt = float(np.mean(np.diff(t)))
+    r = force - (fit["m_kg"] * acc + fit["Fc_N"] + fit["Fv_Nspm"] * v)
+    moving = v > v_min_m_per_s
+    lib = [
+        ("v*|v|", "speed", "N per (m/s)^2 (a drag growing with the square of the speed)", v * np.abs(v)),
+        ("v^3", "speed", "N per (m/s)^3", v**3),
+        ("sqrt|v|", "speed", "N per sqrt(m/s)", np.sqrt(np.abs(v))),
+        ("exp(-v/0.05 m/s)", "speed", "N at low speed (falling over 0.05 m/s)", np.exp(-np.abs(v) / 0.05)),
+        ("exp(-v/0.2 m/s)", "speed", "N at low speed (falling over 0.2 m/s)", np.exp(-np.abs(v) / 0.2)),
+        ("jerk", "acceleration", "kg s (force leading the acceleration: compliance)", np.gradient(acc, dt)),
+        ("t", "time", "N per s", t - t[0]),
+    ]
+    for lag in EMPS_LAGS_MS:
+        n = max(1, round(lag * 1e-3 / dt))
+        lib += [(f"a(t-{lag} ms)", "acceleration", f"kg, {lag} ms late", lagged(acc, n)),
+                (f"v(t-{lag} ms)", "speed", f"N s/m, {lag} ms late", lagged(v, n))]  # fmt: skip
+    part = np.floor((t - t[0]) / RACK_SEGMENT_S).astype(int) % 2 == 0
+    # each term as it adds to the refit, not beside it: its part along 1, v and a (on the fitting
+    # samples) is taken out, as the refit would take it up (Frisch-Waugh)
+    B = np.column_stack([np.ones_like(v), v, acc])
+    fit_part = moving & part
+    lib = [(n, var, u, c - B @ np.linalg.lstsq(B[fit_part], c[fit_part], rcond=None)[0]) for n, var, u, c in lib]
+    out = named_remainder(lib, r, fit_part, moving & ~part, "N")
+    out["choice"] = (
+        f"OMP (scikit-learn) on alternate {1e3 * RACK_SEGMENT_S:g} ms segments of the stroke, the number of terms "
+        "on the others; the force and speed low-passed at 30 Hz as the fit"
+    )
+    return out
+
+
 def diagnose_rack_pinion(folder, v_min_m_per_s: float = 0.05) -> dict:
     """Friction of the single stroke: load-cell force aligned to the servo speed (author's +4 ms
     shift, 2nd-order 30 Hz zero-phase low-pass), acceleration by differences, OLS of
@@ -783,6 +918,7 @@ def diagnose_rack_pinion(folder, v_min_m_per_s: float = 0.05) -> dict:
 
     free = fit(v_min_m_per_s)
     spread = [fit(x) for x in (0.02, 0.1)]
+    remainder = rack_remainder(t, v, acc, force, free, v_min_m_per_s)
     moving = np.flatnonzero(v > 0.01)
     return {
         "dataset": "rack-and-pinion stroke (KonradMnich/friction-identification)",
@@ -794,6 +930,7 @@ def diagnose_rack_pinion(folder, v_min_m_per_s: float = 0.05) -> dict:
             "Fv_Nspm": [s["Fv_Nspm"] for s in spread],
             "m_kg": [s["m_kg"] for s in spread],
         },
+        "remainder": remainder,
         "speed_max_m_per_s": float(v.max()),
         "acceleration_range_m_per_s2": [float(acc.min()), float(acc.max())],
         "move_s": [float(t[moving[0]]), float(t[moving[-1]])],

@@ -102,51 +102,83 @@ def _describe(term: Term, coef: float, amp: float | None) -> str:
     return f"{coef:.3g} {term.unit}"
 
 
-def fit_remainder(rec: Recording, r: np.ndarray) -> dict:
-    """The remainder of the current residual ``r`` [A]: the sparse set of library terms that
-    closes most of its held-out gap, each with its coefficient and its held-out shrink."""
+@dataclass(frozen=True)
+class Sparse:
+    """A sparse set of library columns (:func:`sparse_terms`)."""
+
+    keep: list[int]
+    """the kept columns, in the order they entered"""
+    coef: np.ndarray
+    """their coefficients, refitted together on the fitting part (on the scaled columns)"""
+    shrink: dict[int, float]
+    """each kept column's held-out shrink as it entered"""
+    ms_before: float
+    """the held-out mean square of the residual alone"""
+    ms_after: float
+    """... and with the kept columns"""
+
+
+def sparse_terms(Zf: np.ndarray, yf: np.ndarray, Zh: np.ndarray, yh: np.ndarray) -> Sparse | None:
+    """Orthogonal matching pursuit (scikit-learn) of ``yf`` on the columns ``Zf`` (fitting part,
+    scaled), scored on ``Zh``, ``yh`` (held out): the sparsest path point within KEEP_WITHIN of the
+    best held-out mean square, then only the columns that close MIN_TERM_SHRINK as they enter.
+    None when too few samples or nothing to explain."""
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.linear_model import OrthogonalMatchingPursuit
 
-    terms, X = library(rec)
-    fit, held = rec.moving & rec.fit, rec.moving & ~rec.fit
-    y = metric_residual(rec, r)
-    Xf = np.column_stack([metric_residual(rec, X[:, j]) for j in range(X.shape[1])])
-    scale = np.sqrt(np.mean(Xf[fit] ** 2, axis=0))
-    ok = scale > 1e-12
-    Z = np.where(ok, Xf / np.where(ok, scale, 1.0), 0.0)
-    ms0 = ms(y[held])
-    out = {"terms": [], "heldout_shrink": 0.0, "variable": None, "library_size": len(terms)}
-    if ms0 <= 0 or fit.sum() < 10 or held.sum() < 10:
-        return out
+    ms0 = ms(yh)
+    if ms0 <= 0 or len(yf) < 10 or len(yh) < 10:
+        return None
     path = []
     order: list[int] = []
     for k in range(1, MAX_TERMS + 1):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", (ConvergenceWarning, RuntimeWarning, UserWarning))
-            omp = OrthogonalMatchingPursuit(n_nonzero_coefs=k, fit_intercept=False).fit(Z[fit], y[fit])
-        c = omp.coef_
+            c = OrthogonalMatchingPursuit(n_nonzero_coefs=k, fit_intercept=False).fit(Zf, yf).coef_
         for j in np.flatnonzero(c):
             if j not in order:
                 order.append(int(j))
-        path.append((k, c.copy(), ms(y[held] - Z[held] @ c)))
+        path.append((k, c.copy(), ms(yh - Zh @ c)))
     best = min(p[2] for p in path)
-    k_keep, coef, ms_keep = next(p for p in path if p[2] <= best + KEEP_WITHIN * ms0)
-    # each term's shrink as it enters (OMP's order), on the held-out part
+    k_keep, coef, _ = next(p for p in path if p[2] <= best + KEEP_WITHIN * ms0)
+    # in OMP's order, a term is kept when it closes MIN_TERM_SHRINK of the held-out gap beside
+    # the terms kept before it (so each shrink is what it adds to the set reported)
     chosen = [j for j in order if coef[j] != 0.0][:k_keep]
-    prev = ms0
-    shrink_of = {}
-    for m in range(1, len(chosen) + 1):
-        sub = chosen[:m]
-        c_sub, *_ = np.linalg.lstsq(Z[fit][:, sub], y[fit], rcond=None)
-        now = ms(y[held] - Z[held][:, sub] @ c_sub)
-        shrink_of[chosen[m - 1]] = (prev - now) / ms0
-        prev = now
-    keep = [j for j in chosen if shrink_of[j] >= MIN_TERM_SHRINK]
+    keep: list[int] = []
+    shrink_of, prev = {}, ms0
+    for j in chosen:
+        sub = [*keep, j]
+        c_sub, *_ = np.linalg.lstsq(Zf[:, sub], yf, rcond=None)
+        now = ms(yh - Zh[:, sub] @ c_sub)
+        if (prev - now) / ms0 >= MIN_TERM_SHRINK:
+            keep.append(j)
+            shrink_of[j], prev = (prev - now) / ms0, now
     if not keep:
+        return Sparse([], np.zeros(0), {}, ms0, ms0)
+    c_keep, *_ = np.linalg.lstsq(Zf[:, keep], yf, rcond=None)
+    return Sparse(keep, c_keep, shrink_of, ms0, prev)
+
+
+def scaled(X: np.ndarray, fit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(columns scaled to unit RMS over ``fit``, the scales); an empty column stays zero."""
+    scale = np.sqrt(np.mean(X[fit] ** 2, axis=0))
+    ok = scale > 1e-12
+    return np.where(ok, X / np.where(ok, scale, 1.0), 0.0), scale
+
+
+def fit_remainder(rec: Recording, r: np.ndarray) -> dict:
+    """The remainder of the current residual ``r`` [A]: the sparse set of library terms that
+    closes most of its held-out gap, each with its coefficient and its held-out shrink."""
+    terms, X = library(rec)
+    fit, held = rec.moving & rec.fit, rec.moving & ~rec.fit
+    y = metric_residual(rec, r)
+    Xf = np.column_stack([metric_residual(rec, X[:, j]) for j in range(X.shape[1])])
+    Z, scale = scaled(Xf, fit)
+    out = {"terms": [], "heldout_shrink": 0.0, "variable": None, "library_size": len(terms)}
+    sp = sparse_terms(Z[fit], y[fit], Z[held], y[held])
+    if sp is None or not sp.keep:
         return out
-    c_keep, *_ = np.linalg.lstsq(Z[fit][:, keep], y[fit], rcond=None)
-    ms_keep = ms(y[held] - Z[held][:, keep] @ c_keep)
+    keep, c_keep, shrink_of, ms0, ms_keep = sp.keep, sp.coef, sp.shrink, sp.ms_before, sp.ms_after
     coef_units = {j: float(c / scale[j]) for j, c in zip(keep, c_keep, strict=True)}
     groups: dict[str, dict] = {}
     for j in keep:

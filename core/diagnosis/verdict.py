@@ -70,7 +70,7 @@ def held_refit(
     at the free refit's ``free_omega_s_rps`` when it is not held)."""
     from scipy.optimize import lsq_linear
 
-    m = rec.fit & (np.abs(rec.omega) >= data.STANDSTILL_RPS)
+    m = rec.fit & data.moving_mask(rec.omega, rec.rate_hz, guard=0)
     w, y = rec.omega[m], u[m] - J_PRIME * rec.domega[m]
     ds = DATASHEET
     lo, hi = np.full(4, -np.inf), np.full(4, np.inf)

@@ -7,11 +7,14 @@ in the server's process it would take the interpreter lock from the real-time lo
 from __future__ import annotations
 
 import contextlib
+import math
 import multiprocessing as mp
 import os
 import threading
 import time
 from pathlib import Path
+
+import numpy as np
 
 from core.errors import DataError, StribeckError
 from core.proc import die_with_parent
@@ -44,6 +47,7 @@ def _child_conn(path: str, out, report_dir: str | None) -> None:
                 doc["report"] = str(write_report(doc, doc["_series"], report_dir))
             except Exception as exc:  # the diagnosis stands without its figures
                 doc["report_error"] = f"{type(exc).__name__}: {exc}"
+        doc["_plot"] = plot_series(doc.pop("_series"))
         out.send(("done", doc))
     except StribeckError as exc:
         out.send(("refused", str(exc)))
@@ -51,6 +55,34 @@ def _child_conn(path: str, out, report_dir: str | None) -> None:
         out.send(("failed", f"{type(exc).__name__}: {exc}"))
     finally:
         out.close()
+
+
+PLOT_POINTS = 4000
+"""samples per curve of the Diagnose tab's plots"""
+
+
+def plot_series(series: dict, points: int = PLOT_POINTS) -> dict:
+    """What the Diagnose tab draws of a diagnosis's signals (``diagnose(keep_series=True)``),
+    about ``points`` samples a curve: ``residual`` (t [s], current residual [A] before and after
+    the found effects, standstill left out as in the metric) and ``loop`` (t [s], the measured
+    velocity and the closed loop re-simulated before and after [rps]), each None where the
+    diagnosis has no such signals. The worker sends these instead of the full signals (MB a
+    job): unpickled in the server, their arrays stayed in its heap."""
+    t, u, nom = series.get("t"), series.get("u"), series.get("u_nominal")
+    if t is None or u is None or nom is None:
+        return {"residual": None, "loop": None}
+    moving = series.get("moving")
+    idx = np.arange(len(t)) if moving is None else np.flatnonzero(moving)
+    idx = idx[:: max(1, math.ceil(len(idx) / points))]
+    after = series.get("u_after", nom)
+    residual = tuple(np.array(a, dtype=float) for a in (t[idx], u[idx] - nom[idx], u[idx] - after[idx]))
+    sims = series.get("omega_sim_before"), series.get("omega_sim_after")
+    loop = None
+    if sims[0] is not None and sims[1] is not None and series.get("omega") is not None:
+        n = min(len(t), len(sims[0]), len(sims[1]))
+        k = max(1, math.ceil(n / points))
+        loop = tuple(np.array(a[:n:k], dtype=float) for a in (t, series["omega"], *sims))
+    return {"residual": residual, "loop": loop}
 
 
 def diagnose_file(
@@ -61,9 +93,9 @@ def diagnose_file(
     report_dir: Path | None = None,
     started=None,
 ) -> dict:
-    """The diagnosis of the recording at ``path`` (with ``_series``; with ``report_dir`` also
-    its report written there, ``doc["report"]`` the index), run in a spawned process
-    (``started(pid)`` is told its process id).
+    """The diagnosis of the recording at ``path`` (with ``_plot``, its :func:`plot_series`; with
+    ``report_dir`` also its report written there, ``doc["report"]`` the index), run in a spawned
+    process (``started(pid)`` is told its process id).
     Raises DataError for a recording the diagnosis refuses, RuntimeError if it fails, is
     cancelled or takes longer than ``timeout_s``."""
     ctx = mp.get_context("spawn")

@@ -5,24 +5,28 @@ controller, so that a recording that names its protocol can be re-simulated in c
 * ``identify``: the identification sweep under the PI controller;
 * ``gap-probe``: NFL (paper weights, simulation gains) through tracking, a sweep across the
   stroke and a chirp on a drift, about 59 s.
+* ``gap-probe-slow`` (the project's, not RIG.md's): the gap probe, then slow holds of +-0.3,
+  +-0.2 and +-0.1 rps under the identification's PI, about 72 s: below the gap probe's slowest
+  hold (0.5 rps) lies most of the Stribeck curve, so F_S and omega_s are identified there. The
+  NFL cannot hold them (at rest its sign neuron reads zero and J' K_V e stays below F_S); the
+  PI's integral breaks away and holds them without stick-slip.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from core.experiments.identify import identify_procedure
 from core.loop import ClosedLoop, LoopConfig
+from core.names import PROTOCOLS
 from core.network.model import PAPER_WEIGHTS
 from core.params import GAIN_SETS, IDENTIFY_PI_GAINS, NOMINAL_RIG, TRACK_CYCLES
 from core.reference import PAPER_REFERENCE, Table
 from core.trace import Trace
-
-PROTOCOLS = ("gap-probe", "tracking", "identify")
 
 
 @dataclass(frozen=True)
@@ -102,12 +106,59 @@ class GapProbe:
 GAP_PROBE = GapProbe()
 
 
+@dataclass(frozen=True)
+class SlowHolds:
+    """``gap-probe-slow``'s second part: holds at +v, -v for each of ``levels_rps``, under the
+    identification's PI, starting from the gap probe's last velocity."""
+
+    levels_rps: tuple[float, ...] = (0.3, 0.2, 0.1)
+    hold_s: float = 2.0
+    """each hold's length, its step included [s]"""
+    smooth_s: float = 0.2
+    """steps between holds are smoothed over this [s], as the gap probe's"""
+
+    @property
+    def duration_s(self) -> float:
+        return 2 * len(self.levels_rps) * self.hold_s
+
+    def holds(self) -> list[tuple[float, float]]:
+        """(velocity [rps], start [s]) of each hold, from the part's start."""
+        vs = [s * v for v in self.levels_rps for s in (1.0, -1.0)]
+        return [(v, j * self.hold_s) for j, v in enumerate(vs)]
+
+    def reference(self, start_rps: float, dt_s: float = NOMINAL_RIG.dt_s) -> Table:
+        n = round(self.duration_s / dt_s)
+        t = np.arange(n) * dt_s
+        w, dw, prev = np.full(n, start_rps), np.zeros(n), start_rps
+        for v, t_j in self.holds():
+            s = np.clip((t - t_j) / self.smooth_s, 0.0, 1.0)
+            w += (v - prev) * 0.5 * (1.0 - np.cos(math.pi * s))
+            inside = (t > t_j) & (t < t_j + self.smooth_s)
+            dw += inside * (v - prev) * 0.5 * math.pi / self.smooth_s * np.sin(math.pi * s)
+            prev = v
+        th = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * dt_s)])
+        return Table(np.vstack([w, dw, th]), dt_s, name="slow-holds")
+
+
+SLOW_HOLDS = SlowHolds()
+
+
+def protocol_phases(protocol: str) -> list[tuple[str, float, float]] | None:
+    """(name, start [s], end [s]) of a gap probe's parts; None for the other protocols."""
+    if protocol == "gap-probe":
+        return GAP_PROBE.phases()
+    if protocol == "gap-probe-slow":
+        end = GAP_PROBE.duration_s
+        return [*GAP_PROBE.phases(), ("slow holds", end, end + SLOW_HOLDS.duration_s)]
+    return None
+
+
 def protocol_loop(protocol: str, standin=None) -> ClosedLoop:
     """The closed loop a protocol runs under (its controller and gains), on ``standin`` or
     the nominal rig."""
     if protocol == "tracking":
         cfg = LoopConfig(controller="pid", gains=GAIN_SETS["sim"]["pid"], reference=PAPER_REFERENCE, standin=standin)
-    elif protocol == "gap-probe":
+    elif protocol in ("gap-probe", "gap-probe-slow"):
         cfg = LoopConfig(
             controller="nfl",
             gains=GAIN_SETS["sim"]["nfl"],
@@ -128,16 +179,30 @@ def protocol_steps(protocol: str, dt_s: float = NOMINAL_RIG.dt_s) -> int | None:
         return math.ceil(TRACK_CYCLES * PAPER_REFERENCE.period_s / dt_s)
     if protocol == "gap-probe":
         return round(GAP_PROBE.duration_s / dt_s)
+    if protocol == "gap-probe-slow":
+        return round(GAP_PROBE.duration_s / dt_s) + round(SLOW_HOLDS.duration_s / dt_s)
     return None
 
 
 def run_protocol(protocol: str, standin=None, block_steps: int = 20_000) -> Iterator[Trace]:
     """The protocol's blocks at the loop's 10 kHz, from rest at x = 0."""
     loop = protocol_loop(protocol, standin)
-    n = protocol_steps(protocol, loop.config.rig.dt_s)
-    if n is None:
+    dt = loop.config.rig.dt_s
+    if protocol == "identify":
         yield from identify_procedure(loop, block_steps=block_steps)
         return
+    if protocol == "gap-probe-slow":
+        yield from _run(loop, round(GAP_PROBE.duration_s / dt), block_steps)
+        end_rps = float(GAP_PROBE.velocity(np.array([GAP_PROBE.duration_s]))[0][0])
+        slow = SLOW_HOLDS.reference(end_rps, dt)
+        loop.configure(replace(loop.config, controller="pi", gains=IDENTIFY_PI_GAINS, reference=slow))
+        loop.restart_reference()
+        yield from _run(loop, round(SLOW_HOLDS.duration_s / dt), block_steps)
+        return
+    yield from _run(loop, protocol_steps(protocol, dt), block_steps)
+
+
+def _run(loop: ClosedLoop, n: int, block_steps: int) -> Iterator[Trace]:
     while n > 0:
         m = min(block_steps, n)
         yield loop.run(m)

@@ -14,7 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from core.errors import ParameterError
-from core.experiments.protocols import GAP_PROBE, PROTOCOLS, protocol_steps, run_protocol
+from core.experiments.protocols import PROTOCOLS, protocol_phases, protocol_steps, run_protocol
 from core.params import NOMINAL_RIG
 from core.recording.csv_io import COLUMNS, write_csv
 from core.trace import Trace
@@ -90,8 +90,8 @@ def record(
             meta["scenario"] = standin.name
         if seed is not None:
             meta["seed"] = seed
-    if label and protocol == "gap-probe":
-        meta["phases"] = {name: [round(a, 6), round(b, 6)] for name, a, b in GAP_PROBE.phases()}
+    if label and protocol_phases(protocol):
+        meta["phases"] = {name: [round(a, 6), round(b, 6)] for name, a, b in protocol_phases(protocol)}
     return Trace(cols, meta)
 
 

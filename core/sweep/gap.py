@@ -30,9 +30,15 @@ def run_cases(client, todo: list[dict], key: str = "gap", progress: bool = True)
 
 
 def gap_benchmark_dask(
-    seed: int = 1, cases: int = 2, *, scheduler: str | None = None, workers: int | None = None, progress: bool = True
+    seed: int = 1,
+    cases: int = 2,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    probe: str = "gap-probe",
 ) -> dict:
-    todo = plan(seed, cases)
+    todo = plan(seed, cases, probe=probe)
     with client_for(scheduler, workers) as client:
         n_workers = len(client.nthreads())
         results = run_cases(client, todo, key=f"gap-{seed}-{cases}", progress=progress)
