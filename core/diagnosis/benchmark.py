@@ -162,11 +162,6 @@ def _nominal_errors(nulls: list[dict]) -> dict:
     return out
 
 
-def _worst_error(nulls: list[dict], protocol: str, keys: tuple[str, ...]) -> float | None:
-    v = [abs(r["nominal_error"][k]) for r in nulls if r["protocol"] == protocol and "nominal_error" in r for k in keys]
-    return float(max(v)) if v else None
-
-
 def summarize(results: list[dict]) -> dict:
     singles = [r for r in results if r["kind"] == "single"]
     nulls = [r for r in results if r["kind"] == "null"]
@@ -180,6 +175,8 @@ def summarize(results: list[dict]) -> dict:
         confusion[t][r["top_effect"] or "none"] += 1
     shrinks = [r["heldout_shrink"].get(r["truth"][0]) for r in singles]
     shrinks = [s for s in shrinks if s is not None]
+    errors = _nominal_errors(nulls)
+    slow = errors.get("gap-probe-slow")
     return {
         "top1_accuracy": float(np.mean([r["top_effect"] == r["truth"][0] for r in singles])) if singles else None,
         "null_false_positive_rate": float(np.mean([r["top_effect"] is not None for r in nulls])) if nulls else None,
@@ -195,8 +192,8 @@ def summarize(results: list[dict]) -> dict:
             float(np.mean([r["outside_catalogue"] for r in catalogue])) if catalogue else None
         ),
         "null_outside_catalogue_rate": float(np.mean([r["outside_catalogue"] for r in nulls])) if nulls else None,
-        "nominal_error_on_nulls": _nominal_errors(nulls),
-        "slow_probe_nominal_error": _worst_error(nulls, "gap-probe-slow", ("F_S_A", "omega_s_rps")),
+        "nominal_error_on_nulls": errors,
+        "slow_probe_nominal_error": max(slow["F_S_A"], slow["omega_s_rps"]) if slow else None,
         "threshold_margins": _margins(results),
         "confusion": confusion,
         "median_elapsed_s": float(np.median([r["elapsed_s"] for r in results])),

@@ -21,7 +21,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from core.diagnosis.nominal import lstsq
-from core.diagnosis.remainder import KEEP_WITHIN, MAX_TERMS, MIN_TERM_SHRINK, lagged, scaled, sparse_terms
+from core.diagnosis.remainder import MIN_TERM_SHRINK, lagged, scaled, sparse_terms
 from core.errors import DataError
 
 EMPS_COLUMNS = ("t_s", "q_ref_m", "q_meas_m", "u_cmd_V", "force_N")
@@ -449,11 +449,6 @@ def fit_emps_remainder(base: LinearFit, est, val=None) -> dict:
     best; each kept term closes at least MIN_TERM_SHRINK as it enters), then refitted together
     with ``base``'s columns on the whole estimation run. With ``val``, the force error of
     ``base`` plus the remainder on that held-out run."""
-    import warnings
-
-    from sklearn.exceptions import ConvergenceWarning
-    from sklearn.linear_model import OrthogonalMatchingPursuit
-
     reg = _regressors(est)
     q = reg.fast["q_m"]
     q0, stroke = float(q.min()), float(q.max() - q.min())
@@ -462,29 +457,9 @@ def fit_emps_remainder(base: LinearFit, est, val=None) -> dict:
     B = reg.decimate(np.column_stack(base.columns(reg.fast)))
     y = reg.force_N - B @ base.theta
     cut = int(REMAINDER_SPLIT * y.size)
-    scale = np.sqrt(np.mean(X[:cut] ** 2, axis=0))
-    Z = X / np.where(scale > 0, scale, 1.0)
-    ms0 = float(np.mean(y[cut:] ** 2))
-    path = []
-    for k in range(1, MAX_TERMS + 1):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", (ConvergenceWarning, RuntimeWarning, UserWarning))
-            c = OrthogonalMatchingPursuit(n_nonzero_coefs=k, fit_intercept=False).fit(Z[:cut], y[:cut]).coef_
-        path.append((k, c, float(np.mean((y[cut:] - Z[cut:] @ c) ** 2))))
-    best = min(p[2] for p in path)
-    _, coef, _ = next(p for p in path if p[2] <= best + KEEP_WITHIN * ms0)
-    order: list[int] = []
-    for _, c, _ in path:  # the order in which the terms entered
-        order += [int(j) for j in np.flatnonzero(c) if j not in order]
-    chosen = [j for j in order if coef[j] != 0.0]
-    keep, prev = [], ms0
-    for j in chosen:
-        sub = [*keep, j]
-        c_sub, *_ = np.linalg.lstsq(Z[:cut][:, sub], y[:cut], rcond=None)
-        now = float(np.mean((y[cut:] - Z[cut:][:, sub] @ c_sub) ** 2))
-        if (prev - now) / ms0 >= MIN_TERM_SHRINK:
-            keep.append(j)
-            prev = now
+    Z, _ = scaled(X, np.arange(y.size) < cut)
+    sp = sparse_terms(Z[:cut], y[:cut], Z[cut:], y[cut:])
+    keep = [] if sp is None else sp.keep
     names = [lib[j][0] for j in keep]
 
     def columns(s, base_columns=base.columns, picks=tuple(keep)):

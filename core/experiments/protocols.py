@@ -29,6 +29,21 @@ from core.reference import PAPER_REFERENCE, Table
 from core.trace import Trace
 
 
+def smooth_steps(
+    t: np.ndarray, steps: list[tuple[float, float]], smooth_s: float, start: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """A staircase from ``start`` through ``steps`` ((level [rps], time [s]) each), every step a
+    raised cosine over ``smooth_s`` [s]: (omega [rps], d omega/dt [rps/s]) at ``t`` [s]."""
+    w, dw, prev = np.full(t.shape, float(start)), np.zeros(t.shape), start
+    for v, t_j in steps:
+        s = np.clip((t - t_j) / smooth_s, 0.0, 1.0)
+        w = w + (v - prev) * 0.5 * (1.0 - np.cos(math.pi * s))
+        inside = (t > t_j) & (t < t_j + smooth_s)
+        dw = dw + inside * (v - prev) * 0.5 * math.pi / smooth_s * np.sin(math.pi * s)
+        prev = v
+    return w, dw
+
+
 @dataclass(frozen=True)
 class GapProbe:
     """The gap probe's schedule (``shared/RIG.md``)."""
@@ -76,14 +91,8 @@ class GapProbe:
             t0 += d
         levels += [self.drift_rps, -self.drift_rps]
         starts += [t_chirp, t_chirp + 0.5 * self.chirp_s]
-        prev = 0.0
-        for v, t_j in zip(levels, starts, strict=True):
-            s = np.clip((t - t_j) / self.smooth_s, 0.0, 1.0)
-            on = t >= self.track_s
-            w = w + on * (v - prev) * 0.5 * (1.0 - np.cos(math.pi * s))
-            inside = on & (t > t_j) & (t < t_j + self.smooth_s)
-            dw = dw + inside * (v - prev) * 0.5 * math.pi / self.smooth_s * np.sin(math.pi * s)
-            prev = v
+        sw, sdw = smooth_steps(t, list(zip(levels, starts, strict=True)), self.smooth_s)
+        w, dw = w + sw, dw + sdw
         # the chirp: frequency rising logarithmically from f0 to f1
         tau = t - t_chirp
         on = (tau >= 0.0) & (tau <= self.chirp_s)
@@ -129,13 +138,7 @@ class SlowHolds:
     def reference(self, start_rps: float, dt_s: float = NOMINAL_RIG.dt_s) -> Table:
         n = round(self.duration_s / dt_s)
         t = np.arange(n) * dt_s
-        w, dw, prev = np.full(n, start_rps), np.zeros(n), start_rps
-        for v, t_j in self.holds():
-            s = np.clip((t - t_j) / self.smooth_s, 0.0, 1.0)
-            w += (v - prev) * 0.5 * (1.0 - np.cos(math.pi * s))
-            inside = (t > t_j) & (t < t_j + self.smooth_s)
-            dw += inside * (v - prev) * 0.5 * math.pi / self.smooth_s * np.sin(math.pi * s)
-            prev = v
+        w, dw = smooth_steps(t, self.holds(), self.smooth_s, start_rps)
         th = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * dt_s)])
         return Table(np.vstack([w, dw, th]), dt_s, name="slow-holds")
 
