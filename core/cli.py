@@ -571,7 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--trace-memory",
         action="store_true",
-        help="run the server under tracemalloc and list where its traced memory grew after the first minute",
+        help="trace the server's memory from minute 1 (tracemalloc): what it holds at half time, what grew after",
     )
     return p
 

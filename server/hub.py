@@ -39,8 +39,15 @@ def _near(stolen: np.ndarray) -> np.ndarray:
     return c[hi] - c[lo] > 0
 
 
+RING_BLOCKS = 1024
+"""blocks the hub keeps for its readers (5.1 s of the loop's wall time, at any speed): the panel
+reads up to 1024 since its last update (``web.panel.PLOT_BLOCKS``), a websocket frame the newest
+256. Each block is about 14 kB of Python objects (its trace's arrays): 4096 blocks held 58 MB,
+churned through the C heap at 200 blocks a second (the soak's tracemalloc)."""
+
+
 class Hub:
-    def __init__(self, max_blocks: int = 4096) -> None:
+    def __init__(self, max_blocks: int = RING_BLOCKS) -> None:
         self._lock = threading.Lock()  # guards _blocks, _seq, _state
         self._blocks: deque[tuple[int, Trace]] = deque(maxlen=max_blocks)
         self._seq = 0

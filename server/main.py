@@ -9,7 +9,6 @@ import os
 import signal
 import socket
 import sys
-import tracemalloc
 from pathlib import Path
 
 import uvicorn
@@ -69,6 +68,10 @@ def make_server(cfg: ServeConfig, log_level: str = "warning") -> Server:
         log_level=log_level,
         ws_max_size=WS_MAX_BYTES,
         ws=BoundedWebSocketProtocol,
+        # no permessage-deflate: each connection's zlib state (about 150 kB) came and went in the
+        # C heap with the soak's clients, and the heap kept growing (+9 MB in 5 minutes; flat
+        # without it); a lab network carries the frames as they are
+        ws_per_message_deflate=False,
         lifespan="on",
         timeout_graceful_shutdown=2,
     )
@@ -84,7 +87,7 @@ def serve(args, panel=None) -> int:
     procstat.fix_mmap_threshold()
     if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` writes every thread's stack to stderr
         faulthandler.register(signal.SIGUSR1, all_threads=True)
-    if hasattr(signal, "SIGUSR2") and tracemalloc.is_tracing():  # where traced memory grew
+    if hasattr(signal, "SIGUSR2"):  # `kill -USR2 PID` starts tracemalloc, then says what it kept
         signal.signal(signal.SIGUSR2, procstat.report_memory_growth)
     token = args.token or os.environ.get("STRIBECK_TOKEN") or None
     cfg = ServeConfig(

@@ -222,30 +222,37 @@ def freeze_after_full_collections() -> None:
     gc.callbacks.append(frozen)
 
 
-_BASELINE: list = []
 MEMORY_TOP = 15
 """places listed by :func:`report_memory_growth`"""
+TRACE_FRAMES = 6
+"""traceback depth of the traces :func:`report_memory_growth` starts"""
+
+
+_SNAPSHOTS: list = []
 
 
 def report_memory_growth(signum=None, frame=None) -> None:
-    """A SIGUSR2 handler for a server whose allocations tracemalloc traces (``PYTHONTRACEMALLOC=N``,
-    as ``stribeck soak --trace-memory`` starts it): the first call keeps a snapshot, each later
-    one writes to stderr the MEMORY_TOP places (file:line, by traceback) whose traced memory grew
-    most since it, one ``tracemalloc:`` line each, then the traced total. Memory that RSS holds
-    and these lines do not show is outside Python's allocators (a C library's) or free space the
+    """A SIGUSR2 handler (``kill -USR2 PID``; ``stribeck soak --trace-memory`` sends it): the
+    first call starts tracemalloc (TRACE_FRAMES deep); the second writes to stderr the MEMORY_TOP
+    places (file:line, innermost first) whose memory allocated since that start is still held,
+    one ``tracemalloc:`` line each, then the traced total; each later call writes where the held
+    memory grew since the call before (what a process at its working size keeps adding).
+    Started once the server is warm, the traces hold only what it kept since: the snapshot stays
+    small, and the allocations made before the start cost nothing. Memory that RSS holds and
+    these lines do not show is outside Python's allocators (a C library's) or free space the
     heap keeps."""
     import tracemalloc
 
     if not tracemalloc.is_tracing():
+        tracemalloc.start(TRACE_FRAMES)
+        print("tracemalloc: started", file=sys.stderr, flush=True)
         return
     snap = tracemalloc.take_snapshot().filter_traces([tracemalloc.Filter(False, tracemalloc.__file__)])
-    if not _BASELINE:
-        _BASELINE.append(snap)
-        print("tracemalloc: baseline taken", file=sys.stderr, flush=True)
-        return
-    for stat in snap.compare_to(_BASELINE[0], "traceback")[:MEMORY_TOP]:
-        where = " <- ".join(f"{Path(f.filename).name}:{f.lineno}" for f in stat.traceback[:4])
-        print(f"tracemalloc: {stat.size_diff / 2**20:+.2f} MB ({stat.count_diff:+d} blocks) {where}",
-              file=sys.stderr, flush=True)  # fmt: skip
+    stats = snap.compare_to(_SNAPSHOTS[-1], "traceback") if _SNAPSHOTS else snap.statistics("traceback")
+    _SNAPSHOTS[:] = [snap]
+    for stat in stats[:MEMORY_TOP]:
+        where = " <- ".join(f"{Path(f.filename).name}:{f.lineno}" for f in reversed(stat.traceback[-4:]))
+        size, count = getattr(stat, "size_diff", stat.size), getattr(stat, "count_diff", stat.count)
+        print(f"tracemalloc: {size / 2**20:+.2f} MB ({count:+d} blocks) {where}", file=sys.stderr, flush=True)
     now, peak = tracemalloc.get_traced_memory()
     print(f"tracemalloc: traced {now / 2**20:.1f} MB now, {peak / 2**20:.1f} MB at peak", file=sys.stderr, flush=True)

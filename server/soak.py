@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import math
 import os
 import random
 import re
@@ -101,12 +102,16 @@ def _browser(url: str, stop: threading.Event, ready: threading.Event) -> None:
     """The panel in a headless chromium, started as a plain process: no driver. (With Playwright,
     its driver process, node, held 2.7 GB of RSS half an hour into a 60-minute soak whose page
     only watched; the soak measures the server, and that memory was the machine's.) Ready once the
-    page holds a connection to the panel's port."""
+    page holds a connection to the panel's port. Its scheduling group is at nice 19, as
+    bench-server's browsers are: it stands in for a user's own computer (the browser is a session
+    of its own, and nice orders processes only within a group; root may write the group's)."""
     port = int(url.rsplit(":", 1)[1].split("/")[0])
     before = _connections_to(port)
     profile = tempfile.mkdtemp(prefix="stribeck-soak-browser-")
     cmd = [CHROMIUM, *CHROMIUM_ARGS, f"--user-data-dir={profile}", url]
     with subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True) as proc:
+        with contextlib.suppress(OSError):  # where refused, it runs at the normal share
+            Path(f"/proc/{proc.pid}/autogroup").write_text("19")
         try:
             deadline = time.monotonic() + 120
             while _connections_to(port) <= before and proc.poll() is None and time.monotonic() < deadline:
@@ -179,14 +184,10 @@ def _diagnosable(folder: Path) -> str:
     return "soak-cogging.csv"
 
 
-TRACE_FRAMES = 3
-"""traceback depth of ``--trace-memory``'s tracemalloc (PYTHONTRACEMALLOC)"""
-
-
 def _memory_growth(srv, wait_s: float = 300.0) -> list[str]:
-    """Ask the server for its traced memory's growth (SIGUSR2, ``procstat.report_memory_growth``)
-    and return the lines it wrote to its log (a snapshot of a traced server takes a while: on this
-    2-core machine, loaded, more than 30 s)."""
+    """Ask a server that traces its memory (a first SIGUSR2 started it) what it kept since the
+    start (SIGUSR2 again, ``procstat.report_memory_growth``) and return the lines it wrote to its
+    log."""
     log = srv.folder / "server.log"
     before = log.read_text(errors="replace").count("tracemalloc: traced")
     os.kill(srv.proc.pid, signal.SIGUSR2)
@@ -194,9 +195,12 @@ def _memory_growth(srv, wait_s: float = 300.0) -> list[str]:
     while time.monotonic() < deadline:
         text = log.read_text(errors="replace")
         if text.count("tracemalloc: traced") > before:
-            last = text.rsplit("tracemalloc: baseline taken", 1)[-1]
-            block = [ln for ln in last.splitlines() if ln.startswith("tracemalloc:")]
-            return block[-(procstat.MEMORY_TOP + 1) :]
+            lines = [ln for ln in text.splitlines() if ln.startswith("tracemalloc:")]
+            end = max(i for i, ln in enumerate(lines) if ln.startswith("tracemalloc: traced"))
+            first = end
+            while first > 0 and not lines[first - 1].startswith(("tracemalloc: traced", "tracemalloc: started")):
+                first -= 1
+            return lines[first : end + 1]
         time.sleep(0.5)
     return ["tracemalloc: no answer from the server"]
 
@@ -209,8 +213,10 @@ def _job_running(http, base: str, jobs: list[int]) -> bool:
 def soak(
     minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=print, trace_memory: bool = False
 ) -> dict:
-    """The soak (see the module); ``trace_memory``: the server runs under tracemalloc, and says
-    where its traced memory grew between the first minute and the last (``memory_growth``)."""
+    """The soak (see the module); ``trace_memory``: the server traces its memory from the first
+    minute (tracemalloc), says at half time what it allocated since and still holds
+    (``memory_held_at_half_time``), and at the end where that grew in the second half
+    (``memory_growth``)."""
     from core.errors import DataError
     from core.recording.mcap_io import read_recording
 
@@ -222,9 +228,9 @@ def soak(
     use_browser = browser and Path(CHROMIUM).exists()
     stop = threading.Event()
     http = httpx.Client(timeout=60)  # a loaded machine answers slowly; a slow answer is not the soak's end
-    env = {"PYTHONTRACEMALLOC": str(TRACE_FRAMES)} if trace_memory else None
     growth: list[str] | None = None
-    with serve_process(panel=use_browser, folder=folder, env=env) as srv, http, _stacks_on_timeout(srv):
+    held: list[str] | None = None
+    with serve_process(panel=use_browser, folder=folder) as srv, http, _stacks_on_timeout(srv):
         base = srv.base
         http.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
         ws_url = base.replace("http", "ws") + "/ws"
@@ -304,7 +310,9 @@ def soak(
                 if minute == 1 or row["threads"] != minutes_out[-1]["threads"]:
                     row["thread_kinds"] = thread_kinds(srv.folder / "server.log", srv.proc.pid)
                 if trace_memory and minute == 1:
-                    os.kill(srv.proc.pid, signal.SIGUSR2)  # the baseline
+                    os.kill(srv.proc.pid, signal.SIGUSR2)  # tracing starts
+                if trace_memory and minute == max(2, math.ceil(minutes / 2)):
+                    held = _memory_growth(srv)  # what it holds at half time
                 minutes_out.append(row)
                 progress(_row(row))
             if trace_memory:
@@ -315,6 +323,8 @@ def soak(
                 w.join(15)
         sessions = sum(w.sessions for w in workers if isinstance(w, _Clients))
     out = _summary(minutes_out, sessions, unreadable, use_browser, minutes, seed)
+    if held is not None:
+        out["memory_held_at_half_time"] = held
     if growth is not None:
         out["memory_growth"] = growth
     return out
@@ -404,7 +414,9 @@ def format_soak(d: dict) -> str:
         + f"  lateness p99, worst minute: {_ms(d['lateness_p99_worst_quiet_ms'])} without a diagnosis (target < 2), "
         f"{_ms(d['lateness_p99_worst_with_diagnosis_ms'])} with one (target < 5)\n"
         f"  captures {d['captures']}, unreadable {len(d['unreadable'])}, samples lost {d['samples_lost']}; "
-        f"targets met: {d['meets_targets']}" + "".join(f"\n  {line}" for line in d.get("memory_growth") or ())
+        f"targets met: {d['meets_targets']}"
+        + "".join(f"\n  held at half time: {line}" for line in d.get("memory_held_at_half_time") or ())
+        + "".join(f"\n  grown since: {line}" for line in d.get("memory_growth") or ())
     )
 
 

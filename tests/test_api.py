@@ -387,6 +387,17 @@ def test_websocket_clients_are_bounded_with_1013(tmp_path):
         b.close()
 
 
+def test_websocket_frames_are_not_compressed(srv):
+    """The server declines permessage-deflate, which a client offers by default: each
+    connection's zlib state came and went in the server's heap with every client (the README's
+    soak), and a frame goes to each client as it was serialised once."""
+    base, _ = srv
+    with connect(ws_url(base)) as ws:
+        assert ws.request.headers.get("Sec-WebSocket-Extensions"), "the client offers deflate"
+        assert ws.response.headers.get("Sec-WebSocket-Extensions") is None
+        assert json.loads(ws.recv(timeout=10))["type"] == "frame"
+
+
 def test_frames_envelope_keeps_peaks(srv):
     base, server = srv
     httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})

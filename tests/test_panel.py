@@ -213,6 +213,14 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     page.get_by_text("closed-loop velocity NRMSE").first.wait_for(timeout=T)
     page.get_by_text("current residual").first.wait_for(timeout=T)
     page.get_by_text("from the click").first.wait_for(timeout=T)  # the wall time the user waited
+    figs = page.locator("figure img[src^='data:image/png;base64,']")  # the report's own PNG files
+    until(lambda: figs.count() >= 1, what="the report's figures")
+    until(lambda: figs.first.evaluate("i => i.complete && i.naturalWidth > 100"), what="a figure drawn")
+    page.get_by_text("Report figures").first.click()  # the folder opens
+    figs.first.scroll_into_view_if_needed()
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "diagnose-figures.png"))
+    page.get_by_text("Report figures").first.click()
     ranking = page.locator("xpath=//b[normalize-space()='Ranking']/following::table[1]")
     shrinks = [r.split("\t")[3] for r in ranking.inner_text().splitlines()[1:]]
     assert shrinks and all(re.fullmatch(r"< -10|-?[0-9.]+(e[-+][0-9]+)?", x) for x in shrinks), shrinks

@@ -157,17 +157,17 @@ def test_a_stop_during_a_diagnosis_leaks_nothing(tmp_path):
 
 
 def test_a_traced_server_says_where_its_memory_grew(tmp_path):
-    """Under PYTHONTRACEMALLOC (the soak's --trace-memory) SIGUSR2 first takes a baseline, then
-    writes where traced memory grew since, with the traced total; the server serves on and
-    stops clean."""
+    """A first SIGUSR2 (the soak's --trace-memory) starts tracemalloc, a second writes what was
+    allocated since and is still held, with the traced total; the server serves on and stops
+    clean."""
     from server.soak import _memory_growth
     from server.subprocess_server import serve_process
 
-    with serve_process(folder=tmp_path, env={"PYTHONTRACEMALLOC": "4"}) as srv:
+    with serve_process(folder=tmp_path) as srv:
         os.kill(srv.proc.pid, signal.SIGUSR2)
         deadline = time.monotonic() + 30
-        while "tracemalloc: baseline taken" not in (tmp_path / "server.log").read_text():
-            assert time.monotonic() < deadline, "no baseline"
+        while "tracemalloc: started" not in (tmp_path / "server.log").read_text():
+            assert time.monotonic() < deadline, "not started"
             time.sleep(0.2)
         for _ in range(20):  # something to allocate
             httpx.get(f"{srv.base}/api/state").raise_for_status()

@@ -23,7 +23,7 @@ from server.diagnoses import Diagnoses
 from web.context import Ctx
 from web.inputs import Html
 from web.plots import set_data, time_plot
-from web.text import md, num, png_rgb, table_html
+from web.text import md, num, png_figure, table_html
 
 log = logging.getLogger("stribeck.panel")
 NONE = "(none)"
@@ -308,11 +308,11 @@ class DiagnoseTab:
             for n, alt in found[:8]:
                 path = self.jobs.report_file(job["id"], n)
                 if path is not None:
-                    images.append((html.unescape(alt), png_rgb(path)))
+                    images.append(png_figure(path, html.unescape(alt)))
         except Exception as exc:  # not written, or failing: the uPlot figures stand
             log.info("report figures unavailable: %s", exc)
             return
         with self.figs:
-            for label, img in images:
-                self._images.append(self.ctx.server.gui.add_image(img, label=label, format="png"))
+            for fig in images:
+                self._images.append(self.ctx.server.gui.add_html(fig))
         self.figs.visible = bool(self._images)

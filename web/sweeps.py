@@ -10,7 +10,7 @@ from core.errors import StribeckError
 from core.sweep.spec import example_names
 from server.sweeps import MAX_WORKERS, SweepJobs
 from web.context import Ctx
-from web.text import png_rgb
+from web.text import png_figure
 
 log = logging.getLogger("stribeck.panel")
 
@@ -106,10 +106,10 @@ class SweepsTab:
         if path is None:
             return
         try:
-            img = png_rgb(path)
+            fig = png_figure(path, "heat map and lines")
         except (OSError, ValueError) as exc:
             log.info("sweep figure unavailable: %s", exc)
             return
         with self.figs:
-            self._image = self.ctx.server.gui.add_image(img, label="heat map and lines", format="png")
+            self._image = self.ctx.server.gui.add_html(fig)
         self.figs.visible = True

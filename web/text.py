@@ -37,12 +37,24 @@ def duration(s: float) -> str:
     return f"{s:.0f} s" if s < 90 else f"{s // 60:.0f} min {s % 60:02.0f} s"
 
 
-def png_rgb(path):
-    """A PNG file as an RGB uint8 array (H x W x 3), as viser's ``add_image`` takes it."""
-    import numpy as np
-    from matplotlib.image import imread
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
-    img = imread(path)
-    if img.dtype != np.uint8:
-        img = (np.clip(img, 0.0, 1.0) * 255).astype(np.uint8)
-    return img[..., :3] if img.ndim == 3 else np.stack([img] * 3, axis=-1)
+
+def png_figure(path, caption: str) -> str:
+    """A PNG file as an HTML figure for ``gui.add_html``: the file's own bytes in a data URL,
+    drawn at the panel's width, with its caption. viser's ``add_image`` would decode the file to
+    pixels and encode them again, in this process, for every figure a diagnosis or a sweep
+    shows (megabytes of the C heap each time, which it kept: the soak's RSS). ValueError for a
+    file that is not a PNG."""
+    import base64
+    from pathlib import Path
+
+    data = Path(path).read_bytes()
+    if not data.startswith(PNG_MAGIC):
+        raise ValueError(f"{Path(path).name} is not a PNG file")
+    src = base64.b64encode(data).decode("ascii")
+    cap = html.escape(caption)
+    return (
+        f'<figure style="margin:4px 0"><img src="data:image/png;base64,{src}" alt="{cap}" '
+        f'style="width:100%;height:auto"><figcaption style="font-size:12px">{cap}</figcaption></figure>'
+    )
