@@ -229,6 +229,8 @@ TRACE_FRAMES = 6
 
 
 _SNAPSHOTS: list = []
+REPORT_HEADS = ("tracemalloc: held since the start", "tracemalloc: grown since the last report")
+"""the first line of each report of :func:`report_memory_growth` (the second, the later ones)"""
 
 
 def report_memory_growth(signum=None, frame=None) -> None:
@@ -249,6 +251,7 @@ def report_memory_growth(signum=None, frame=None) -> None:
         return
     snap = tracemalloc.take_snapshot().filter_traces([tracemalloc.Filter(False, tracemalloc.__file__)])
     stats = snap.compare_to(_SNAPSHOTS[-1], "traceback") if _SNAPSHOTS else snap.statistics("traceback")
+    print(REPORT_HEADS[bool(_SNAPSHOTS)], file=sys.stderr, flush=True)
     _SNAPSHOTS[:] = [snap]
     for stat in stats[:MEMORY_TOP]:
         where = " <- ".join(f"{Path(f.filename).name}:{f.lineno}" for f in reversed(stat.traceback[-4:]))

@@ -196,11 +196,8 @@ def _memory_growth(srv, wait_s: float = 300.0) -> list[str]:
         text = log.read_text(errors="replace")
         if text.count("tracemalloc: traced") > before:
             lines = [ln for ln in text.splitlines() if ln.startswith("tracemalloc:")]
-            end = max(i for i, ln in enumerate(lines) if ln.startswith("tracemalloc: traced"))
-            first = end
-            while first > 0 and not lines[first - 1].startswith(("tracemalloc: traced", "tracemalloc: started")):
-                first -= 1
-            return lines[first : end + 1]
+            head = max(i for i, ln in enumerate(lines) if ln.startswith(procstat.REPORT_HEADS))
+            return lines[head + 1 :]
         time.sleep(0.5)
     return ["tracemalloc: no answer from the server"]
 

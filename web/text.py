@@ -43,9 +43,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def png_figure(path, caption: str) -> str:
     """A PNG file as an HTML figure for ``gui.add_html``: the file's own bytes in a data URL,
     drawn at the panel's width, with its caption. viser's ``add_image`` would decode the file to
-    pixels and encode them again, in this process, for every figure a diagnosis or a sweep
-    shows (megabytes of the C heap each time, which it kept: the soak's RSS). ValueError for a
-    file that is not a PNG."""
+    pixels and encode them again, in the server's process, for every figure a diagnosis or a
+    sweep shows. ValueError for a file that is not a PNG."""
     import base64
     from pathlib import Path
 
