@@ -200,6 +200,9 @@ def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int 
             conn = asyncio.run(_connections(srv.base.replace("http", "ws") + "/ws", connections, min(10.0, seconds)))
         phases["connections"] = {**conn, **probe.figures()}
         max_sps = speed_max(srv.base)
+        # the host's share of the CPUs changes from minute to minute: the headless rate again, in
+        # the same minute, and the better of the two is the baseline (the lower ratio)
+        headless = max(headless, headless_steps_per_s())
         scheduling = probe.state.get("loop_scheduling")
         where = "process" if probe.state.get("loop_process") else "thread"
         t0 = time.perf_counter()

@@ -25,18 +25,27 @@ STEAL_BEFORE_BLOCKS = 2
 """blocks before one that saw steal that count as hit by it: /proc/stat counts steal in 10 ms
 ticks, at the next tick of the CPU it hit"""
 STEAL_AFTER_BLOCKS = 10
-"""blocks after one that saw steal that count as hit by it: after 40 ms taken, the loop catches
-up over the next blocks (about 4.5 ms a block at x1), each of them late by what is left"""
+"""blocks after one that saw steal that count as hit by it (then more while the loop is still
+catching up: see :func:`_near`)"""
 
 
-def _near(stolen: np.ndarray) -> np.ndarray:
+def _near(stolen: np.ndarray, late_ms: np.ndarray) -> np.ndarray:
     """Which blocks a steal may have made late: those from STEAL_AFTER_BLOCKS after a block
-    that saw steal to STEAL_BEFORE_BLOCKS before it."""
+    that saw steal to STEAL_BEFORE_BLOCKS before it, and after those every block of the same
+    catch-up: after 100 ms taken the loop catches up over the next 20 blocks or so (about
+    4.7 ms a block at x1), each late by what is left, so a block whose lateness is below its
+    predecessor's belongs to the late block that started the run."""
     c = np.concatenate(([0], np.cumsum(stolen)))
     k = np.arange(stolen.size)
     hi = np.minimum(k + STEAL_BEFORE_BLOCKS + 1, stolen.size)
     lo = np.maximum(k - STEAL_AFTER_BLOCKS, 0)
-    return c[hi] - c[lo] > 0
+    near = c[hi] - c[lo] > 0
+    # runs of a catch-up: each block later than 0 and less late than the one before it
+    catching_up = np.concatenate(([False], (late_ms[1:] < late_ms[:-1]) & (late_ms[1:] > 0)))
+    run = np.cumsum(~catching_up)  # the run's id: its first block is not catching up
+    hits = np.concatenate(([0], np.cumsum(near)))
+    first = np.flatnonzero(~catching_up)  # where each run starts
+    return hits[k + 1] - hits[first[run - 1]] > 0
 
 
 RING_BLOCKS = 1024
@@ -134,7 +143,7 @@ class Hub:
         if n == 0:
             return {"blocks": 0}
         p50, p99, p999 = np.percentile(v, (50, 99, 99.9))
-        near = _near(stolen)
+        near = _near(stolen, v)
         clear = v[~near]
         return {
             "blocks": int(n),

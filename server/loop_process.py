@@ -49,8 +49,12 @@ batch (the loop steps a block in well under a millisecond then)"""
 MAX_QUEUED_BLOCKS = 64
 """blocks waiting in the child for the pipe; beyond this, blocks are dropped for display"""
 MAX_SAMPLES_PER_SEND = 2000
-"""samples per pipe message at most (at x1 a block holds 50, at x10 500): at most 1 M
-samples a second leave the loop's process, whatever its speed"""
+"""samples per pipe message at most (at x1 a block holds 50, at x10 500)"""
+MAX_SAMPLES_PER_S = 200_000
+"""samples a second that leave the loop's process at most, whatever its speed: x10 sends
+100 000. At max speed the sender waits after each message for its share; at 1 M a second
+(500 messages of 2000) the server's reader thread spent half a CPU reading the pipe, and
+speed max with a browser watching lost to it"""
 
 
 class _ChildHub:
@@ -121,7 +125,8 @@ def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
                 out.send(msg)
             except (BrokenPipeError, EOFError, OSError):  # the server is gone
                 return
-        time.sleep(SEND_EVERY_S)
+        samples = sum(len(item[1]) for item in msg if item[0] == "block")
+        time.sleep(max(SEND_EVERY_S, samples / MAX_SAMPLES_PER_S))
 
 
 def _merged(hub: _ChildHub, blocks: list[Trace], state: dict, new_state: bool):

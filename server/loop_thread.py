@@ -49,10 +49,11 @@ log = logging.getLogger("stribeck.loop")
 
 BLOCK_S = 0.005
 """wall-clock length of one block when paced [s]: 200 blocks per second at x1 and x10"""
-BLOCK_MAX_SPEED_S = 1.0
-"""block length when running as fast as possible [s]: the per-block bookkeeping (checks,
-cycles, captures, hand-off; about 0.3 ms) then costs about as much as the 10 000 steps, not
-ten times as much as 1 000"""
+BLOCK_MAX_SPEED_S = 5.0
+"""block length when running as fast as possible [s]: 50 000 steps, about 4 ms of wall time
+here. At max speed with blocks of 1 s the compiled steps were 61 % of the loop thread's time,
+its bookkeeping the rest (checks, cycles, captures, hand-off, clocks); with 5 s, 73 % (py-spy,
+2026-12-18; the README's server section)"""
 SNAPSHOT_EVERY_S = 0.01
 """the state snapshot is rebuilt at most this often [s] (and after every command): clients
 read it at up to 60 Hz, and the signals themselves come whole with the blocks; rebuilding it
@@ -647,12 +648,13 @@ class LoopThread(threading.Thread):
         if self._cycles is None:
             ref = self.loop.config.reference
             # a reference without a period (constant, step) is scored over the paper's cycle
-            self._cycles = CycleRms(getattr(ref, "period_s", PAPER_REFERENCE.period_s))
+            self._cycles = CycleRms(getattr(ref, "period_s", PAPER_REFERENCE.period_s), keep=CYCLE_HISTORY)
         return self._cycles.add(tr["t"] - self.loop.ref_k0 * self.rig.dt_s, tr["error"])
 
     @property
     def cycle_rms(self) -> list[float]:
-        """RMS error of each closed tracking cycle [rps] since Track started"""
+        """RMS error of the latest closed tracking cycles [rps] since Track started (CYCLE_HISTORY
+        or more of them)"""
         return self._cycles.values if self._cycles is not None else []
 
     # --- state -----------------------------------------------------------------------------
@@ -700,8 +702,8 @@ class LoopThread(threading.Thread):
             "commands_applied": self.commands_applied,
             "signals": last,
             "cycle_rms_rps": self.cycle_rms[-1] if self.cycle_rms else None,
-            "mean_cycle_rms_rps": float(np.mean(self.cycle_rms)) if self.cycle_rms else None,
-            "cycles": len(self.cycle_rms),
+            "mean_cycle_rms_rps": self._cycles.mean_rps if self._cycles is not None else None,
+            "cycles": self._cycles.count if self._cycles is not None else 0,
             "cycle_rms_history_rps": self.cycle_rms[-CYCLE_HISTORY:],
             "trip": self.trip,
             "error": self.error,

@@ -62,3 +62,22 @@ def test_baselines_run_on_the_same_data():
         assert b.epochs_run <= 30 and np.isfinite(b.final_sse)
         # LM's SSE is the target; in 30 epochs neither first-order method gets there
         assert b.final_sse > tr.lm.final_sse
+
+
+def test_a_cycle_accumulator_that_keeps_the_latest_still_counts_every_cycle():
+    """The live loop's accumulator (``keep``) holds only its latest cycles (at max speed it
+    closes hundreds a second, for as long as the server runs); its count and mean still cover
+    every cycle, equal to those of one that keeps them all."""
+    from core.experiments.cycles import CycleRms
+
+    rng = np.random.default_rng(0)
+    t = np.arange(200_000) * 1e-3  # 200 s of 1 s cycles, fed in blocks
+    e = rng.normal(size=t.size) * (1 + t / 100)
+    full, kept = CycleRms(1.0), CycleRms(1.0, keep=20)
+    for a in range(0, t.size, 5000):
+        full.add(t[a : a + 5000], e[a : a + 5000])
+        kept.add(t[a : a + 5000], e[a : a + 5000])
+    assert full.count == kept.count == 199 and len(full.values) == 199
+    assert 20 <= len(kept.values) <= 40 and kept.values == full.values[-len(kept.values) :]
+    assert kept.mean_rps == pytest.approx(float(np.mean(full.values)), rel=1e-12)
+    assert CycleRms(1.0, keep=5).mean_rps is None

@@ -232,6 +232,22 @@ def test_lateness_tells_blocks_near_a_steal_from_the_others():
     assert lat["blocks_near_steal"] == 13
 
 
+def test_a_long_catch_up_after_a_steal_counts_as_near_it():
+    """After 100 ms taken the loop catches up over some 20 blocks, each late by what is left: all
+    of them count as near the steal (a fixed window of 10 blocks called the tail of the run
+    "47 ms late away from steal"); a late block that starts a run of its own does not."""
+    hub = Hub()
+    late = [0.0001] * 100
+    late[30:52] = [0.098 - 0.0045 * i for i in range(22)]  # then 0.1 ms from block 52 on
+    late[70] = 0.015
+    steal = [0.0] * 100
+    steal[31] = 0.1
+    hub.record_lateness(late, steal)
+    lat = hub.lateness(100)
+    assert lat["max_ms_without_steal"] == pytest.approx(15.0) and lat["over_10_ms_without_steal"] == 1
+    assert lat["blocks_near_steal"] == 53 - 29  # two before the steal to the end of its catch-up
+
+
 def test_a_reader_far_behind_gets_the_newest_blocks_and_a_count_of_the_rest():
     """Hub.since with ``newest``: the blocks a reader fell behind by are counted as lost, not
     handed out (its work per frame stays bounded), and none is given twice."""

@@ -277,9 +277,15 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
                 if name == "niced":
                     out["work"] = _work(srv, browsers.pages[0], seconds)
                 if name == "one_browser":
-                    out["speed_max_one_browser_ratio"] = speed_max(srv.base) / headless
+                    out["speed_max_one_browser_steps_per_s"] = speed_max(srv.base)
             finally:
                 browsers.close()
+    # the headless rate again, in the same minute as speed max; the better of the two is the
+    # baseline (the host's share of the CPUs changes from minute to minute)
+    headless = max(headless, headless_steps_per_s())
+    out["headless_steps_per_s"] = headless
+    if "speed_max_one_browser_steps_per_s" in out:
+        out["speed_max_one_browser_ratio"] = out["speed_max_one_browser_steps_per_s"] / headless
     a, m, one = out["niced"], out["niced_animated"], out["one_browser"]
     out["targets"] = TARGETS
     out["meets_targets"] = bool(

@@ -16,14 +16,20 @@ EDGE = 1e-9
 class CycleRms:
     """RMS of ``omega_ref - omega`` [rps] per cycle [k T, (k+1) T) of the reference's own
     time ``t_ref`` [s] (time since it started). A cycle is closed when a sample of a later
-    one arrives, or by :meth:`close_if_complete`."""
+    one arrives, or by :meth:`close_if_complete`. ``keep``: hold only the latest ``keep``
+    values (at least; the live loop's, which at max speed closes hundreds of cycles a second);
+    ``count`` and ``mean_rps`` still cover every closed cycle."""
 
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, keep: int | None = None) -> None:
         if not period_s > 0:
             raise ValueError(f"a cycle needs a positive period, got {period_s!r} s")
         self.period_s = float(period_s)
+        self.keep = keep
         self.values: list[float] = []
-        """the RMS of each closed cycle [rps], in order"""
+        """the RMS of each closed cycle [rps], in order (the latest ``keep`` or more of them)"""
+        self.count = 0
+        """cycles closed so far"""
+        self._rms_sum = 0.0  # of every closed cycle's RMS [rps]
         self.first_index: int | None = None
         """the index of the first cycle seen (cycles before it have no samples here)"""
         self._index: int | None = None
@@ -53,7 +59,12 @@ class CycleRms:
 
     def _close(self) -> None:
         if self._n:
-            self.values.append(math.sqrt(self._sum / self._n))
+            rms = math.sqrt(self._sum / self._n)
+            self.values.append(rms)
+            self.count += 1
+            self._rms_sum += rms
+            if self.keep is not None and len(self.values) > 2 * self.keep:
+                del self.values[: -self.keep]
         self._index, self._sum, self._n = None, 0.0, 0
 
     def close_if_complete(self, t_last_s: float, dt_s: float) -> None:
@@ -64,4 +75,5 @@ class CycleRms:
 
     @property
     def mean_rps(self) -> float | None:
-        return float(np.mean(self.values)) if self.values else None
+        """the mean of every closed cycle's RMS [rps]; None before the first"""
+        return self._rms_sum / self.count if self.count else None
