@@ -49,11 +49,12 @@ log = logging.getLogger("stribeck.loop")
 
 BLOCK_S = 0.005
 """wall-clock length of one block when paced [s]: 200 blocks per second at x1 and x10"""
-BLOCK_MAX_SPEED_S = 5.0
-"""block length when running as fast as possible [s]: 50 000 steps, about 4 ms of wall time
-here. At max speed with blocks of 1 s the compiled steps were 61 % of the loop thread's time,
-its bookkeeping the rest (checks, cycles, captures, hand-off, clocks); with 5 s, 73 % (py-spy,
-2026-12-18; the README's server section)"""
+BLOCK_MAX_SPEED_S = 1.0
+"""block length when running as fast as possible [s]: 10 000 steps, under a millisecond of wall
+time here. Commands (a stop, a home) take effect between blocks: blocks of 5 s ran the carriage
+into its end stop at 3 rps before a home could act, for 4 % more speed (py-spy, 2026-12-18: the
+compiled steps 61 % of the loop thread with blocks of 1 s, 73 % with 5 s; the README's server
+section)"""
 SNAPSHOT_EVERY_S = 0.01
 """the state snapshot is rebuilt at most this often [s] (and after every command): clients
 read it at up to 60 Hz, and the signals themselves come whole with the blocks; rebuilding it
