@@ -53,8 +53,7 @@ MAX_SAMPLES_PER_SEND = 2000
 MAX_SAMPLES_PER_S = 200_000
 """samples a second that leave the loop's process at most, whatever its speed: x10 sends
 100 000. At max speed the sender waits after each message for its share; at 1 M a second
-(500 messages of 2000) the server's reader thread spent half a CPU reading the pipe, and
-speed max with a browser watching lost to it"""
+(500 messages of 2000) the server's CPU at max speed was 91 ms/s, at 200 000 58-70 ms/s"""
 
 
 class _ChildHub:

@@ -284,8 +284,7 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
     # baseline (the host's share of the CPUs changes from minute to minute)
     headless = max(headless, headless_steps_per_s())
     out["headless_steps_per_s"] = headless
-    if "speed_max_one_browser_steps_per_s" in out:
-        out["speed_max_one_browser_ratio"] = out["speed_max_one_browser_steps_per_s"] / headless
+    out["speed_max_one_browser_ratio"] = out["speed_max_one_browser_steps_per_s"] / headless
     a, m, one = out["niced"], out["niced_animated"], out["one_browser"]
     out["targets"] = TARGETS
     out["meets_targets"] = bool(
