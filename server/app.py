@@ -587,9 +587,15 @@ def create_app(cfg: ServeConfig) -> FastAPI:
                         text = json.dumps(replies.get_nowait())
                     else:
                         seq, state, sig = frames.get_nowait()
-                        text = (
-                            f'{{"type":"frame","seq":{seq},"dropped_frames":{stats.frames_dropped},'
-                            f'"lost_blocks":{stats.blocks_lost},"state":{state.decode()},{sig.decode()[1:]}'
+                        text = "".join(
+                            (
+                                f'{{"type":"frame","seq":{seq},"dropped_frames":{stats.frames_dropped},'
+                                f'"lost_blocks":{stats.blocks_lost},"state":{{',
+                                state,
+                                "},",
+                                sig,
+                                "}",
+                            )
                         )
                         stats.frames_sent += 1
                     await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)

@@ -52,12 +52,15 @@ class EnvelopeCache:
     def __init__(self, size: int = 512) -> None:
         self._cache: OrderedDict[int, dict] = OrderedDict()
         self._size = size
-        self._json: OrderedDict[tuple, bytes] = OrderedDict()
+        self._json: OrderedDict[tuple, str] = OrderedDict()
 
-    def serialised(self, key: tuple, make) -> bytes:
+    def serialised(self, key: tuple, make) -> str:
+        """``make()``'s JSON without its outer braces (the members alone), made once per key: each
+        client's frame is then one concatenation, where a decode, a slice and a format per client
+        made five short-lived copies of every 26 kB frame (heap churn; see the README's soak)."""
         out = self._json.get(key)
         if out is None:
-            out = orjson.dumps(make(), option=orjson.OPT_SERIALIZE_NUMPY)
+            out = orjson.dumps(make(), option=orjson.OPT_SERIALIZE_NUMPY).decode()[1:-1]
             self._json[key] = out
             if len(self._json) > 32:
                 self._json.popitem(last=False)

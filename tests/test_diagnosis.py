@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -130,6 +131,47 @@ def test_cogging_is_found_named_and_closed(cogging_probe):
     assert doc["closed_loop"]["nrmse_after"] < doc["closed_loop"]["nrmse_before"]
     g = doc["gap"]
     assert g["velocity_prediction"]["after_rps2"] < g["velocity_prediction"]["before_rps2"]
+
+
+def test_the_contact_model_follows_the_carriage_behind_a_gear_play():
+    """``_contact`` driven by the motor of a noise-free backlash recording, with the unit's own
+    friction and the stand-in's contact (300 Hz), puts the carriage where the recording has it
+    and passes the torque the motor's equation needs; with no play it is a stiff string."""
+    import math
+
+    from core.diagnosis import candidates as C
+    from core.standin.model import BACKLASH_CONTACT_HZ, NO_NOISE
+
+    gap = 0.02
+    sd = build_standin(None, (make_effect("backlash", gap_rev=gap),), seed=SEED)
+    rec = prepare(record("gap-probe", replace(sd, noise=NO_NOISE), seed=SEED))
+    fr = sd.friction
+    mu = C.J_MOTOR * C.J_CARRIAGE / (C.J_MOTOR + C.J_CARRIAGE)
+    wr = 2 * math.pi * BACKLASH_CONTACT_HZ
+    dt = float(np.median(np.diff(rec.t)))
+
+    def run(half):
+        return C._contact(rec.theta, rec.omega, dt, half, wr * wr * mu, 1.4 * wr * mu, fr.F_S_A, fr.F_C_A,
+                          fr.omega_s_rps, fr.F_v_A_per_rps, C.J_CARRIAGE, C.CONTACT_SUBSTEPS)  # fmt: skip
+
+    th_c, _, tau = run(0.5 * gap)
+    delta = C._stretch(rec)
+    assert np.percentile(np.abs(delta), 99) > 0.5 * gap  # the motor does cross the play
+    assert np.sqrt(np.mean((rec.x / C.TRAVEL_M_PER_REV - th_c) ** 2)) < 0.05 * gap
+    T = rec.u - C.J_MOTOR * rec.domega
+    err = np.sqrt(np.mean((T - tau)[rec.moving] ** 2))
+    assert err < 0.05 * np.sqrt(np.mean(T[rec.moving] ** 2))
+    _, _, tau0 = run(0.0)  # without the play the torque misses the gap's zeros and impacts
+    assert np.sqrt(np.mean((T - tau0)[rec.moving] ** 2)) > 2 * err
+
+
+def test_backlash_is_found_with_its_play_and_closes_the_gap():
+    sd = build_standin(None, (make_effect("backlash", gap_rev=0.015),), seed=SEED)
+    doc = diagnose(record("gap-probe", sd, seed=SEED), closed_loop=False)
+    assert doc["top_effect"] == "backlash"
+    top = {e["name"]: e for e in doc["effects"]}["backlash"]
+    assert top["heldout_shrink"] > 0.8
+    assert 0.010 < top["params"]["gap_rev"] < 0.025  # the play and the contact's compliance trade a little
 
 
 def test_what_a_recording_cannot_reveal():

@@ -161,3 +161,31 @@ def test_an_effect_that_grows_the_common_gap_is_not_found():
     assert [e[0].name for e in _top([bad, good])] == ["thermal_drift"]
     assert _top([bad]) == []
     assert [e[0].name for e in _top([entry("backlash", 0.95, -0.005)])] == ["backlash"]  # within 1 %
+
+
+def test_candidates_are_scored_against_a_refit_held_to_the_tolerances_too(drag_doc):
+    """Against the refit held within 5 % of the datasheet, the drag the free refit swallowed is
+    a gap again: an asymmetry (a catalogue effect) closes some of it, but not all: the
+    verdict names the best one beside the free refit's finding."""
+    by = {e["name"]: e for e in drag_doc["effects"]}
+    assert by["string_compliance"]["heldout_shrink_held"] is None  # no additive regressors
+    assert by["dynamic_friction"]["heldout_shrink_held"] is None  # its regressors refit the whole curve
+    assert drag_doc["plausibility"]["gap_held_refit"] > drag_doc["gap"]["before"]
+    best = drag_doc["verdict"]["best_against_held_refit"]
+    held = [e["heldout_shrink_held"] for e in drag_doc["effects"] if e["heldout_shrink_held"] is not None]
+    assert best["shrink"] == max(held)
+    assert best["shrink"] < 0.9
+    assert any(best["name"] in w for w in drag_doc["verdict"]["why"])
+
+
+def test_against_the_held_refit_the_effect_there_closes_its_gap():
+    from core.diagnosis.candidates import CANDIDATES
+    from core.diagnosis.verdict import held_refit, held_scores
+
+    e = make_effect("direction_asymmetry", ratio=0.2)
+    rec = prepare(record("gap-probe", build_standin(None, (e,), seed=SEED), seed=SEED))
+    nom = fit_nominal(rec, rec.fit)
+    cands = {n: CANDIDATES[n](rec, nom) for n in ("direction_asymmetry", "cogging", "payload")}
+    s = held_scores(rec, cands, held_refit(rec, rec.u, nom.omega_s_rps))["shrink"]
+    assert s["direction_asymmetry"] > 0.4  # the held curve keeps the unit spread within 5 %
+    assert s["cogging"] < 0.05 and s["payload"] < 0.05

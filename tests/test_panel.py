@@ -225,6 +225,8 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     shrinks = [r.split("\t")[3] for r in ranking.inner_text().splitlines()[1:]]
     assert shrinks and all(re.fullmatch(r"< -10|-?[0-9.]+(e[-+][0-9]+)?", x) for x in shrinks), shrinks
     assert all(len(x.lstrip("-").replace(".", "").lstrip("0")) <= 3 for x in shrinks if x != "< -10"), shrinks
+    held = [r.split("\t")[4] for r in ranking.inner_text().splitlines()[1:]]  # against the held refit
+    assert "-" in held and any(x != "-" for x in held), held
     residual = charts(page)["current residual (moving samples)"]
     assert any(v.startswith(("-", "\u2212")) for v in residual["y_labels"]), residual["y_labels"]
     ARTIFACTS.mkdir(exist_ok=True)

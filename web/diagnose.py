@@ -96,12 +96,15 @@ def ranking_html(doc: dict) -> str:
             x.get("channel") or "-",
             num(x.get("score")),
             num(x.get("heldout_shrink"), floor=-10.0),
+            num(x.get("heldout_shrink_held"), floor=-10.0),
             "yes" if x.get("significant") else "no",
         )
         for x in doc.get("effects", [])
     ]
-    return "<p><b>Ranking</b> (shrink: share of the held-out gap the effect closes)</p>" + table_html(
-        ("effect", "channel", "score", "shrink", "significant"), rows, numeric=(2, 3)
+    return (
+        "<p><b>Ranking</b> (shrink: share of the held-out gap the effect closes; held: the same against"
+        " the refit held within 5 % of the datasheet)</p>"
+        + table_html(("effect", "channel", "score", "shrink", "held", "significant"), rows, numeric=(2, 3, 4))
     )
 
 

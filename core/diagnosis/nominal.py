@@ -102,8 +102,17 @@ def correlation_samples(r: np.ndarray) -> float:
     return float(max(1.0, 1.0 + 2.0 * ac[1:first_neg].sum()))
 
 
+STRIBECK_MAX_A = NOMINAL_RIG.i_max_A
+"""the largest |F_S - F_C| a refit may take [A]: the amplifier's limit. An omega_s well below the
+slowest fitted speed leaves the Stribeck column all but zero there, and least squares can then
+put an amplitude of 1e7 A on it (a backlash probe of a fresh seed: F_S -2.9e7 A at omega_s
+0.059 rps, fitting the impacts next to standstill), whose prediction at standstill the
+metric's low-pass then spreads over the moving samples."""
+
+
 def _vp_ms(omega_s: float, w: np.ndarray, y: np.ndarray) -> float:
-    return lstsq(friction_columns(w, omega_s), y)[2]
+    coef, _, ms_ = lstsq(friction_columns(w, omega_s), y)
+    return ms_ if abs(coef[0]) <= STRIBECK_MAX_A else math.inf
 
 
 def fit_nominal(rec: Recording, sel: np.ndarray, omega: np.ndarray | None = None) -> NominalFit:

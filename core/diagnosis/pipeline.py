@@ -226,6 +226,7 @@ def diagnose(
         found = _pair(rec, nom, scored, floors, n_eff, ms_nom, device)
         if found and gap_ms(rec, found[-1][0].u_hat) > (1.0 + SECOND_TOLERANCE) * ms_nom:
             found = []  # a pair that grows the common gap is not admitted either
+    tried2: list[dict] = []  # the second effects weighed, for the JSON
     if len(found) == 1:  # a second effect on what is left, fitted along with the first one
         f1 = found[0][0]
         if f1.channel == "u" and f1.name != "dynamic_friction":
@@ -254,6 +255,11 @@ def diagnose(
             # on the first one's channel a second effect must close more; elsewhere it must not
             # open the gap again (see SECOND_TOLERANCE)
             slack = 0.0 if f.channel == f1.channel else SECOND_TOLERANCE * ms_nom
+            c2 = cand[1]
+            floors_closed = (c2["channel_before"] - c2["channel_after"]) / c2["null_floor"] if c2.get("null_floor") else None
+            tried2.append({"name": f.name, "score": c2["score"], "channel_score": c2["channel_score"],
+                           "null_floors_closed": floors_closed, "significant": c2["significant"],
+                           "gain_A2": float(gain), "heldout_shrink": float(cand[2])})  # fmt: skip
             if cand[1]["significant"] and gain > -slack and (best2 is None or cand[1]["score"] > best2[1]["score"]):
                 best2 = cand
         if best2 is not None:
@@ -263,7 +269,7 @@ def diagnose(
     say(0.75, "checking the refit and fitting the remainder")
     from core.diagnosis.closedloop import nominal_with
     from core.diagnosis.remainder import fit_remainder
-    from core.diagnosis.verdict import FLOOR_FACTOR, plausibility, verdict
+    from core.diagnosis.verdict import FLOOR_FACTOR, held_refit, held_scores, plausibility, verdict
 
     found_f = [f for f, _, _ in found]
     u_corr = rec.u.copy()
@@ -273,6 +279,8 @@ def diagnose(
     found_names = [f.name for f in found_f]
     plaus = plausibility(rec, u_corr, nominal_with(rec, found_f) if found_f else nom, null_floor, found_names)
     plaus.pop("held")
+    against_held = held_scores(rec, cands, held_refit(rec, rec.u, nom.omega_s_rps))
+    plaus["gap_held_refit"] = against_held["gap_held_refit"]
     lugre = bool(found) and found[-1][0].extra.get("correction") is None  # no additive correction
     if plaus["implausible"] and not lugre:
         # the free refit absorbed part of the gap, and a refit held to the tolerances pushes its
@@ -288,7 +296,7 @@ def diagnose(
     rem["against"] = against
     rem["above_floor"] = bool(null_floor is None or gap_ms(rec, rec.u - r_rem) > FLOOR_FACTOR * null_floor)
     rem["locations"] = locate.locations(rec, metric_residual(rec, r_rem))["top"]
-    verd = verdict(found_names, ms_nom, ms_after, null_floor, plaus, rem)
+    verd = verdict(found_names, ms_nom, ms_after, null_floor, plaus, rem, against_held["shrink"])
     say(0.8, "locating the gap")
     where = locate.locations(rec, metric_residual(rec, rec.u - u_nom))
     where_after = locate.locations(rec, metric_residual(rec, rec.u - u_after))
@@ -296,6 +304,7 @@ def diagnose(
     effects = []
     for f, sc, shrink in scored:
         e = {"name": f.name, "params": f.params, "heldout_shrink": shrink, **sc}
+        e["heldout_shrink_held"] = against_held["shrink"].get(f.name)
         if sc["significant"] and shrink < 0.0:
             e["note"] = (
                 f"closes {sc['channel_score']:.2f} of the explainable gap on its own channel ({f.channel})"
@@ -310,6 +319,7 @@ def diagnose(
         "explained_share": verd["explained_share"],
         "remainder": rem,
         "plausibility": plaus,
+        "second_effect_candidates": tried2,
         "top_effect": found[0][0].name if found else None,
         "found": [f.name for f, _, _ in found],
         "effects": effects,

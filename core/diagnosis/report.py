@@ -30,14 +30,16 @@ def format_diagnosis(d: dict) -> str:
         f"top effect: {d['top_effect'] or 'none (the residual is noise)'}"
         + (f"; found: {', '.join(d['found'])}" if d["found"] else ""),
         "",
-        f"{'effect':20s} {'channel':8s} {'score':>7s} {'shrink':>7s} {'signif.':>8s}  params",
+        f"{'effect':20s} {'channel':8s} {'score':>7s} {'shrink':>7s} {'held':>7s} {'signif.':>8s}  params",
     ]
     for e in d["effects"]:
         ps = ", ".join(f"{k}={_f(v) if isinstance(v, float) else v}" for k, v in e["params"].items())
+        held = e.get("heldout_shrink_held")
         lines.append(
             f"{e['name']:20s} {e['channel']:8s} {e['score']:7.3f} {e['heldout_shrink']:7.3f} "
-            f"{'yes' if e['significant'] else 'no':>8s}  {ps}"
+            f"{'-' if held is None else format(held, '7.3f'):>7s} {'yes' if e['significant'] else 'no':>8s}  {ps}"
         )
+    lines.append("  (shrink: against the re-identified model; held: against the refit held within 5 % of the sheet)")
     lines += ["", "where the gap lies (share of the re-identified model's residual):"]
     lines += [f"  {x['where']:30s} {x['share']:.3f}" for x in d["locations"]]
     if d["not_excited"]:
@@ -271,7 +273,7 @@ def _sections(doc: dict) -> list[tuple[str, str]]:
         out.append(("Reference model, refitted", _kv(doc.get("nominal"))))
         out.append(("Validation", _kv(doc.get("validation"))))
         return [*out, ("Published reference figures", _kv(ref))]
-    cols = ["name", "channel", "score", "heldout_shrink", "significant", "params"]
+    cols = ["name", "channel", "score", "heldout_shrink", "heldout_shrink_held", "significant", "params"]
     n = doc.get("nominal") or {}
     nominal = [{"": k, **(n.get(k) or {})} for k in ("datasheet", "refit")]
     v = doc.get("verdict")

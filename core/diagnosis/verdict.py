@@ -139,6 +139,31 @@ def plausibility(rec: Recording, u: np.ndarray, free: NominalFit, floor: float |
     }
 
 
+def held_scores(rec: Recording, cands: dict, held: NominalFit) -> dict:
+    """Each additive u-channel candidate scored against ``held``, the nominal model refitted with
+    F_S, F_C, omega_s and F_v within the tolerances: its regressors (at the grid point its own fit
+    chose) fitted, with an offset, to what the held model leaves on the fitting part, and
+    ``heldout_shrink_held`` = 1 - its held-out gap / the held model's. A free refit that swallows
+    an effect leaves the candidates little to close against it; against the held refit the one
+    it swallowed closes what was swallowed. Candidates without such regressors get None: those
+    read on another channel (string, gear, lag, delay, encoder), and the bristles, whose
+    regressors refit the whole friction curve (against the held refit they would take up any
+    gap in it: 97 % of a drag's). Returns {"gap_held_refit": A^2, "shrink": {name: shrink}}."""
+    u_held = held.predict(rec.omega, rec.domega)
+    g0 = gap_ms(rec, u_held)
+    m = rec.fit & rec.moving
+    out = {}
+    for name, f in cands.items():
+        cols = f.extra.get("columns") if f.channel == "u" else None
+        if cols is None or f.extra.get("correction") is None or g0 <= 0:
+            out[name] = None
+            continue
+        X = np.column_stack([cols.reshape(rec.n, -1), np.ones(rec.n)])
+        coef, *_ = np.linalg.lstsq(X[m], (rec.u - u_held)[m], rcond=None)
+        out[name] = float(1.0 - gap_ms(rec, u_held + X @ coef) / g0)
+    return {"gap_held_refit": float(g0), "shrink": out}
+
+
 def _moved_text(m: dict) -> str:
     name = {"F_S_A": "F_S", "F_C_A": "F_C", "omega_s_rps": "omega_s", "F_v_A_per_rps": "F_v"}[m["parameter"]]
     unit = {"F_S_A": "A", "F_C_A": "A", "omega_s_rps": "rps", "F_v_A_per_rps": "A/rps"}[m["parameter"]]
@@ -146,8 +171,11 @@ def _moved_text(m: dict) -> str:
     return s + (", on its fit's bound" if m["on_bound"] else "")
 
 
-def verdict(found: list[str], ms_nom: float, ms_after: float, floor: float | None, plaus: dict, rem: dict) -> dict:
-    """The verdict's fields and its sentence (see the module docstring)."""
+def verdict(
+    found: list[str], ms_nom: float, ms_after: float, floor: float | None, plaus: dict, rem: dict, held_shrink=None
+) -> dict:
+    """The verdict's fields and its sentence (see the module docstring); ``held_shrink``: each
+    candidate's ``heldout_shrink_held`` (:func:`held_scores`)."""
     from core.diagnosis.remainder import describe
 
     share = 1.0 - ms_after / ms_nom if ms_nom > 0 else 0.0
@@ -164,6 +192,13 @@ def verdict(found: list[str], ms_nom: float, ms_after: float, floor: float | Non
         named = [m for m in plaus["moved"] if m["identified"]] or plaus["moved"]
         moved = "; ".join(_moved_text(m) for m in named) or "the parameters together"
         why.append(f"the refit absorbed it: {moved} (tolerance {UNIT_TOLERANCE:.0%})")
+    scored = {n: v for n, v in (held_shrink or {}).items() if v is not None}
+    best_held = max(scored.items(), key=lambda kv: kv[1]) if scored else None
+    if plaus["implausible"] and best_held is not None:
+        why.append(
+            f"against the refit held to the tolerances the best candidate, {best_held[0]}, closes"
+            f" {best_held[1]:.0%} of its gap"
+        )
     if outside:
         text = f"not in the catalogue: the remainder is {describe(rem)}"
         if found:
@@ -179,4 +214,5 @@ def verdict(found: list[str], ms_nom: float, ms_after: float, floor: float | Non
         "why": why,
         "null_floor": floor,
         "thresholds": {"remaining_share": REMAINING_SHARE, "floor_factor": FLOOR_FACTOR},
+        "best_against_held_refit": None if best_held is None else {"name": best_held[0], "shrink": best_held[1]},
     }
