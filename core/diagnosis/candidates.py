@@ -464,20 +464,6 @@ def _stretch(rec) -> np.ndarray:
     return rec.theta - rec.x / TRAVEL_M_PER_REV
 
 
-@njit(cache=True)
-def _play(theta, half_gap):
-    """The carriage behind a gear with play: it moves only when the motor pushes it [rev]."""
-    out = np.empty_like(theta)
-    c = theta[0]
-    for k in range(theta.shape[0]):
-        if theta[k] - c > half_gap:
-            c = theta[k] - half_gap
-        elif c - theta[k] > half_gap:
-            c = theta[k] + half_gap
-        out[k] = c
-    return out
-
-
 def cand_string_compliance(rec, nom, device="cpu"):
     """delta = T/k - (c/k^2) dT/dt with T the torque the string passes, i - J_m*d(omega)/dt; the
     u model: the motor's own equation, u = J_m*d(omega)/dt + k*delta + c*d(delta)/dt on the
@@ -510,8 +496,9 @@ CONTACT_ZETA = 0.7
 BACKLASH_GAPS_REV = np.concatenate([[0.0], np.geomspace(2e-3, 0.1, 16)])
 """the total plays scanned [rev]"""
 CONTACT_SUBSTEPS = 10
-COARSE_SUBSTEPS = 5
 """implicit Euler steps per sample of the contact (4 left 6 mA of error where 10 leave 2)"""
+COARSE_SUBSTEPS = 5
+"""... while the play and the contact's resonance are scanned"""
 
 
 @njit(cache=True)

@@ -256,7 +256,8 @@ def diagnose(
             # open the gap again (see SECOND_TOLERANCE)
             slack = 0.0 if f.channel == f1.channel else SECOND_TOLERANCE * ms_nom
             c2 = cand[1]
-            floors_closed = (c2["channel_before"] - c2["channel_after"]) / c2["null_floor"] if c2.get("null_floor") else None
+            closed = c2["channel_before"] - c2["channel_after"]
+            floors_closed = closed / c2["null_floor"] if c2.get("null_floor") else None
             tried2.append({"name": f.name, "score": c2["score"], "channel_score": c2["channel_score"],
                            "null_floors_closed": floors_closed, "significant": c2["significant"],
                            "gain_A2": float(gain), "heldout_shrink": float(cand[2])})  # fmt: skip
