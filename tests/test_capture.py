@@ -223,6 +223,10 @@ def test_a_writer_that_cannot_keep_up_fails_loudly(tmp_path):
         c = finished(base, cid, timeout_s=90)
         assert c["state"] == "failed" and "samples lost" in c["reason"] and c["samples_lost"] > 0
         assert httpx.get(f"{base}/api/state").json()["sim_time_s"] > 0
+        # the engine fails the capture the moment the writer's queue is full; the file it kept
+        # is named when the writer answers the abort (a moment later on a loaded machine)
+        wait_state(base, lambda s: any(x["id"] == cid and x["recording"] for x in s["captures"]), timeout_s=30)
+        c = httpx.get(f"{base}/api/captures/{cid}").json()
         path = tmp_path / "recordings" / c["recording"] if c["recording"] else None
     assert path is not None
     check_structure(path)  # the file is closed readable, with the failure in its events
