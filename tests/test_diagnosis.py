@@ -148,10 +148,9 @@ def test_the_contact_model_follows_the_carriage_behind_a_gear_play():
     fr = sd.friction
     mu = C.J_MOTOR * C.J_CARRIAGE / (C.J_MOTOR + C.J_CARRIAGE)
     wr = 2 * math.pi * BACKLASH_CONTACT_HZ
-    dt = float(np.median(np.diff(rec.t)))
 
     def run(half):
-        return C._contact(rec.theta, rec.omega, dt, half, wr * wr * mu, 1.4 * wr * mu, fr.F_S_A, fr.F_C_A,
+        return C._contact(rec.theta, rec.omega, rec.dt_s, half, wr * wr * mu, 1.4 * wr * mu, fr.F_S_A, fr.F_C_A,
                           fr.omega_s_rps, fr.F_v_A_per_rps, C.J_CARRIAGE, C.CONTACT_SUBSTEPS)  # fmt: skip
 
     th_c, _, tau = run(0.5 * gap)

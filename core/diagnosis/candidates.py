@@ -548,9 +548,8 @@ def _contact_designs(rec, nom, gaps, f_hz, n_sub: int = CONTACT_SUBSTEPS) -> tup
     mu = J_MOTOR * J_CARRIAGE / (J_MOTOR + J_CARRIAGE)
     wr = 2.0 * math.pi * f_hz
     k, c = wr * wr * mu, 2.0 * CONTACT_ZETA * wr * mu
-    dt = float(np.median(np.diff(rec.t)))
     sims = [
-        _contact(rec.theta, rec.omega, dt, 0.5 * g, k, c, nom.F_S_A, nom.F_C_A, nom.omega_s_rps,
+        _contact(rec.theta, rec.omega, rec.dt_s, 0.5 * g, k, c, nom.F_S_A, nom.F_C_A, nom.omega_s_rps,
                  nom.F_v_A_per_rps, J_CARRIAGE, n_sub)
         for g in gaps
     ]  # fmt: skip
