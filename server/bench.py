@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import multiprocessing as mp
 import signal
 import threading
 import time
@@ -94,27 +95,68 @@ class Probe:
         }
 
 
-def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
-    base = srv.base
-    clients = [_Client(base.replace("http", "ws") + "/ws") for _ in range(n_clients)]
+def _watchers(url: str, n: int, ready, start, stop, out) -> None:
+    """A child process: ``n`` websocket clients that only watch; sends back the frames and
+    bytes each received between ``start`` and ``stop``."""
+    clients = [_Client(url) for _ in range(n)]
     for c in clients:
         c.start()
         c.ready.wait(10)
+    ready.set()
+    start.wait()
+    c0 = [(c.frames, c.bytes) for c in clients]
+    stop.wait()
+    out.send([(c.frames - f, c.bytes - b) for c, (f, b) in zip(clients, c0, strict=True)])
+    for c in clients:
+        c.stop.set()
+    for c in clients:
+        c.join(10)
+
+
+def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
+    """``n_clients`` watch at 30 Hz: the one whose round trip is timed (with the commands) in
+    this process, the others in a child process of their own. They stand in for other users'
+    computers: as threads of this process, each parsing every 26 kB frame under its interpreter
+    lock, they delayed the timed client's own reading (round trip p99 23.7 against 18.6 ms split,
+    2026-12-18). The commands come at random phases of the loop's 5 ms blocks (at a fixed
+    spacing they met the blocks at one phase)."""
+    base = srv.base
+    url = base.replace("http", "ws") + "/ws"
+    clients = [_Client(url)] if n_clients else []
+    for c in clients:  # first: the server wakes its clients in the order they came
+        c.start()
+        c.ready.wait(10)
+    ctx = mp.get_context("spawn")
+    others = None
+    if n_clients > 1:
+        ready, start, stop = ctx.Event(), ctx.Event(), ctx.Event()
+        back, out = ctx.Pipe(duplex=False)
+        others = ctx.Process(target=_watchers, args=(url, n_clients - 1, ready, start, stop, out), daemon=True)
+        others.start()
+        ready.wait(60)
+    rng = np.random.default_rng(0)
     with httpx.Client() as http, Probe(base, srv.proc.pid) as probe:
+        c0 = [(c.frames, c.bytes) for c in clients]
+        if others is not None:
+            start.set()
         for i in range(n_commands):
             kp = 0.01 + 1e-4 * (i + 1)
             if clients:
                 clients[0].watch = (kp, time.perf_counter(), clients[0].steal.read_s())
             http.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": kp}}})
-            time.sleep(seconds / max(1, n_commands))
+            time.sleep(seconds / max(1, n_commands) * rng.uniform(0.9, 1.1))
         if not n_commands:
             time.sleep(seconds)
-        frames = [c.frames for c in clients]
-        sent = [c.bytes for c in clients]
+        counts = [(c.frames - f, c.bytes - b) for c, (f, b) in zip(clients, c0, strict=True)]
+        if others is not None:
+            stop.set()
+            counts += back.recv()
     for c in clients:
         c.stop.set()
     for c in clients:
         c.join(10)
+    if others is not None:
+        others.join(20)
     rtt = np.array(clients[0].rtt) * 1e3 if clients else None
     clear = rtt[~np.array(clients[0].rtt_stolen, bool)] if clients else None
     return {
@@ -125,8 +167,8 @@ def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
         "round_trip_p99_without_steal_ms": float(np.percentile(clear, 99)) if clients and clear.size else None,
         "round_trips": int(rtt.size) if clients else 0,
         "round_trips_with_steal": int(rtt.size - clear.size) if clients else 0,
-        "frames_per_s_per_client": float(np.mean(frames) / probe.wall_s) if clients else None,
-        "bytes_per_s_per_client": float(np.mean(sent) / probe.wall_s) if clients else None,
+        "frames_per_s_per_client": float(np.mean([f for f, _ in counts]) / probe.wall_s) if clients else None,
+        "bytes_per_s_per_client": float(np.mean([b for _, b in counts]) / probe.wall_s) if clients else None,
     }
 
 

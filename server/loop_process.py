@@ -63,6 +63,9 @@ class _ChildHub:
     def __init__(self) -> None:
         self.items: deque = deque()
         self.wake = threading.Event()
+        self.answered = threading.Event()
+        """set with each command's answer: it ends the sender's rate wait (an answer arrives just
+        after the block that applied it, which the sender has often shipped alone already)"""
         self.lateness: deque[tuple[float, float]] = deque()
         """each block's lateness and the steal during it [s], shipped with the next message (never
         dropped)"""
@@ -91,6 +94,7 @@ class _ChildHub:
     def answer(self, cid: int, ok: bool, value) -> None:
         self.items.append(("answer", cid, ok, value))
         self.wake.set()
+        self.answered.set()
 
 
 def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
@@ -100,6 +104,7 @@ def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
     while not stop.is_set():
         hub.wake.wait(0.1)
         hub.wake.clear()
+        hub.answered.clear()
         msg: list = []
         blocks: list[Trace] = []
         state = None
@@ -125,7 +130,7 @@ def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
             except (BrokenPipeError, EOFError, OSError):  # the server is gone
                 return
         samples = sum(len(item[1]) for item in msg if item[0] == "block")
-        time.sleep(max(SEND_EVERY_S, samples / MAX_SAMPLES_PER_S))
+        hub.answered.wait(max(SEND_EVERY_S, samples / MAX_SAMPLES_PER_S))
 
 
 def _merged(hub: _ChildHub, blocks: list[Trace], state: dict, new_state: bool):

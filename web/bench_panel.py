@@ -73,10 +73,14 @@ def _lower_autogroups(user_data_dirs: list[str]) -> int:
     session of its own, and with autogroup scheduling nice orders processes only within a
     group: the `nice -n 19` launcher alone lowers nothing against the server. Returns how
     many of the browsers' processes were lowered (root may write /proc/PID/autogroup)."""
+    return _set_autogroups(user_data_dirs, 19)
+
+
+def _set_autogroups(user_data_dirs: list[str], nice: int) -> int:
     done = 0
     for pid in _browser_pids(user_data_dirs):
         try:
-            Path(f"/proc/{pid}/autogroup").write_text("19")
+            Path(f"/proc/{pid}/autogroup").write_text(str(nice))
             done += 1
         except OSError:
             continue
@@ -129,9 +133,14 @@ def _watch(srv, browsers: _Browsers, seconds: float, baseline_cpu: float) -> dic
     pids = procstat.tree(os.getpid())  # the browsers' renderers and GPU processes are their own
     pids = [p for p in pids if p in set(_browser_pids(browsers.dirs))]
     c0 = procstat.cpu_s(pids)
+    cdp = browsers.pages[-1].context.new_cdp_session(browsers.pages[-1])
+    cdp.send("Performance.enable")
+    m0 = _page_metrics(cdp)
     with Probe(srv.base, srv.proc.pid) as probe:
         time.sleep(seconds)
         n1, b1 = browsers.counts()
+    m1 = _page_metrics(cdp)
+    cdp.detach()
     browsers_cpu = 1e3 * (procstat.cpu_s(pids) - c0) / probe.wall_s
     rates = [(b - a) / probe.wall_s for a, b in zip(n0, n1, strict=True)]
     sent = [(b - a) / probe.wall_s for a, b in zip(b0, b1, strict=True)]
@@ -145,7 +154,19 @@ def _watch(srv, browsers: _Browsers, seconds: float, baseline_cpu: float) -> dic
         "bytes_per_s_per_browser": float(np.mean(sent)),
         "server_cpu_ms_per_s_per_browser": (probe.cpu_ms_per_s - baseline_cpu) / n,
         "browsers_cpu_ms_per_s": browsers_cpu,
+        # what one page's main thread did [ms per s of wall time]: a task in progress (a plot
+        # drawn, a batch of messages applied) is what a new message waits behind
+        "page_main_thread_ms_per_s": {k: 1e3 * (m1[k] - m0[k]) / probe.wall_s for k in _METRICS},
     }
+
+
+_METRICS = ("TaskDuration", "ScriptDuration", "LayoutDuration", "RecalcStyleDuration")
+
+
+def _page_metrics(cdp) -> dict:
+    """Chromium's own counters of a page's main thread [s] (the DevTools protocol's Performance domain)."""
+    got = {m["name"]: m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]}
+    return {k: got[k] for k in _METRICS}
 
 
 _STAMP_WHEN_SHOWN = """(el, want) => {
@@ -165,30 +186,31 @@ def _page_to_page(base: str, a, b, n_changes: int) -> tuple[list[float], list[fl
     for page in (a, b):
         page.get_by_role("tab", name="Gains").first.click()
     shown, applied = [], []
-    for i in range(n_changes):
-        kv = 400.0 + i
-        field = a.locator(_KV_BOX)
-        field.evaluate("el => el.addEventListener('input', () => { window.__typed = Date.now(); }, {once: true})")
-        # page b stamps the moment its box shows the value by its own clock (this machine's), so
-        # the time this script takes to look does not count
-        b.locator(_KV_BOX).evaluate(_STAMP_WHEN_SHOWN, f"{kv:g}")
-        field.fill(f"{kv:g}")
-        field.press("Enter")
-        seen = ran = None
-        deadline = time.time() + 30
-        while seen is None or ran is None:
-            if seen is None:
-                seen = b.evaluate("() => window.__seen")
-            if ran is None and httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == kv:
-                ran = time.time()
-            if time.time() > deadline:
-                raise RuntimeError(f"kv={kv:g} never showed in the other page or never reached the rig")
-            time.sleep(0.01)
-        seen /= 1e3
-        typed = a.evaluate("() => window.__typed") / 1e3
-        shown.append(seen - typed)
-        applied.append(ran - typed)
-        time.sleep(0.3)  # let both pages settle: one edit at a time, as a person makes them
+    with httpx.Client() as http:  # one connection: a new client for each look took ~50 ms (its TLS context)
+        for i in range(n_changes):
+            kv = 400.0 + i
+            field = a.locator(_KV_BOX)
+            field.evaluate("el => el.addEventListener('input', () => { window.__typed = Date.now(); }, {once: true})")
+            # page b stamps the moment its box shows the value by its own clock (this machine's), so
+            # the time this script takes to look does not count
+            b.locator(_KV_BOX).evaluate(_STAMP_WHEN_SHOWN, f"{kv:g}")
+            field.fill(f"{kv:g}")
+            field.press("Enter")
+            seen = ran = None
+            deadline = time.time() + 30
+            while seen is None or ran is None:
+                if seen is None:
+                    seen = b.evaluate("() => window.__seen")
+                if ran is None and http.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == kv:
+                    ran = time.time()
+                if time.time() > deadline:
+                    raise RuntimeError(f"kv={kv:g} never showed in the other page or never reached the rig")
+                time.sleep(0.01)
+            seen /= 1e3
+            typed = a.evaluate("() => window.__typed") / 1e3
+            shown.append(seen - typed)
+            applied.append(ran - typed)
+            time.sleep(0.3)  # let both pages settle: one edit at a time, as a person makes them
     for page in (a, b):
         page.get_by_role("tab", name="Experiment").first.click()
     return shown, applied
@@ -265,15 +287,35 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
             ("one_browser", 1, True, False),
         )
         for name, n, nice, animate in phases:
+            if name != phases[0][0]:  # the server's CPU without a browser drifts over the run (252-309
+                # ms/s): each phase's cost per browser is against a baseline of its own, just before it
+                with Probe(srv.base, srv.proc.pid) as probe:
+                    time.sleep(min(seconds, 10.0))
+                cpu0 = probe.cpu_ms_per_s
             browsers = _Browsers(p, srv.panel, n, nice, animate)
             try:
-                out[name] = {"animate_3d": animate, "niced": nice, **_watch(srv, browsers, seconds, cpu0)}
+                out[name] = {
+                    "animate_3d": animate,
+                    "niced": nice,
+                    "server_cpu_no_browser_ms_per_s": cpu0,
+                    **_watch(srv, browsers, seconds, cpu0),
+                }
                 if name in ("niced", "normal_share"):
                     shown, ran = (np.array(x) * 1e3 for x in _page_to_page(srv.base, *browsers.pages[::2], n_changes))
                     out[name]["page_to_page_p50_ms"] = float(np.percentile(shown, 50))
                     out[name]["page_to_page_max_ms"] = float(shown.max())
                     out[name]["typed_to_rig_p50_ms"] = float(np.percentile(ran, 50))
                     out[name]["typed_to_rig_max_ms"] = float(ran.max())
+                if name == "niced":
+                    # the same with the watching page's group back at normal share (the others at 19):
+                    # how much of the figure is the server's path and how much that page's wait for a CPU
+                    _set_autogroups(browsers.dirs[2:3], 0)
+                    try:
+                        shown, _ = (np.array(x) * 1e3 for x in _page_to_page(srv.base, *browsers.pages[::2], n_changes))
+                    finally:
+                        _set_autogroups(browsers.dirs[2:3], 19)
+                    out[name]["page_to_page_watcher_normal_p50_ms"] = float(np.percentile(shown, 50))
+                    out[name]["page_to_page_watcher_normal_max_ms"] = float(shown.max())
                 if name == "niced":
                     out["work"] = _work(srv, browsers.pages[0], seconds)
                 if name == "one_browser":
@@ -333,6 +375,17 @@ def format_bench_panel(d: dict) -> str:
                 f"typing (p50, max {p['page_to_page_max_ms']:.0f}) and runs in the rig "
                 f"{p['typed_to_rig_p50_ms']:.0f} ms after it (p50, max {p['typed_to_rig_max_ms']:.0f}; "
                 f"the input's {QUIET_S:g} s hold included)"
+            )
+        if "page_to_page_watcher_normal_p50_ms" in p:
+            line += (
+                f"; with the watching page's group at normal share {p['page_to_page_watcher_normal_p50_ms']:.0f} ms "
+                f"(p50, max {p['page_to_page_watcher_normal_max_ms']:.0f})"
+            )
+        busy = p.get("page_main_thread_ms_per_s")
+        if busy:
+            line += (
+                f"; one page's main thread busy {busy['TaskDuration']:.0f} ms/s (script {busy['ScriptDuration']:.0f}, "
+                f"layout {busy['LayoutDuration']:.0f}, style {busy['RecalcStyleDuration']:.0f})"
             )
         lines.append(line)
     for k, what in (

@@ -116,8 +116,6 @@ class LiveInput:
         self._in_flight = False
         self._echo: tuple[tuple[float, float], float] | None = None
         self._restore = False
-        self.sent: list[float] = []
-        """values this input submitted, in order (read by tests)"""
         self.handle.on_update(self._on_update)
 
     @property
@@ -168,7 +166,6 @@ class LiveInput:
             (v, client), self._pending, self._timer = self._pending, None, None
             self._in_flight = True
         try:
-            self.sent.append(v)
             err = self.submit(client, v)
         except Exception as exc:  # a refused value must not kill the timer silently
             err = f"{type(exc).__name__}: {exc}"
