@@ -95,22 +95,30 @@ class Probe:
         }
 
 
+def _start(clients: list[_Client]) -> None:
+    for c in clients:
+        c.start()
+        c.ready.wait(10)
+
+
+def _stop(clients: list[_Client]) -> None:
+    for c in clients:
+        c.stop.set()
+    for c in clients:
+        c.join(10)
+
+
 def _watchers(url: str, n: int, ready, start, stop, out) -> None:
     """A child process: ``n`` websocket clients that only watch; sends back the frames and
     bytes each received between ``start`` and ``stop``."""
     clients = [_Client(url) for _ in range(n)]
-    for c in clients:
-        c.start()
-        c.ready.wait(10)
+    _start(clients)
     ready.set()
     start.wait()
     c0 = [(c.frames, c.bytes) for c in clients]
     stop.wait()
     out.send([(c.frames - f, c.bytes - b) for c, (f, b) in zip(clients, c0, strict=True)])
-    for c in clients:
-        c.stop.set()
-    for c in clients:
-        c.join(10)
+    _stop(clients)
 
 
 def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
@@ -123,9 +131,7 @@ def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
     base = srv.base
     url = base.replace("http", "ws") + "/ws"
     clients = [_Client(url)] if n_clients else []
-    for c in clients:  # first: the server wakes its clients in the order they came
-        c.start()
-        c.ready.wait(10)
+    _start(clients)  # first: the server wakes its clients in the order they came
     ctx = mp.get_context("spawn")
     others = None
     if n_clients > 1:
@@ -151,10 +157,7 @@ def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
         if others is not None:
             stop.set()
             counts += back.recv()
-    for c in clients:
-        c.stop.set()
-    for c in clients:
-        c.join(10)
+    _stop(clients)
     if others is not None:
         others.join(20)
     rtt = np.array(clients[0].rtt) * 1e3 if clients else None

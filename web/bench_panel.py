@@ -68,15 +68,11 @@ def _browser_pids(user_data_dirs: list[str]) -> list[int]:
     return out
 
 
-def _lower_autogroups(user_data_dirs: list[str]) -> int:
-    """Put the browsers' scheduling groups at nice 19. Playwright starts each browser in a
-    session of its own, and with autogroup scheduling nice orders processes only within a
-    group: the `nice -n 19` launcher alone lowers nothing against the server. Returns how
-    many of the browsers' processes were lowered (root may write /proc/PID/autogroup)."""
-    return _set_autogroups(user_data_dirs, 19)
-
-
 def _set_autogroups(user_data_dirs: list[str], nice: int) -> int:
+    """Put the browsers' scheduling groups at ``nice`` (19: the lowest share). Playwright starts
+    each browser in a session of its own, and with autogroup scheduling nice orders processes
+    only within a group: the `nice -n 19` launcher alone lowers nothing against the server.
+    Returns how many of the browsers' processes were set (root may write /proc/PID/autogroup)."""
     done = 0
     for pid in _browser_pids(user_data_dirs):
         try:
@@ -100,7 +96,7 @@ class _Browsers:
             )
             for d in dirs
         ]
-        self.niced = _lower_autogroups(dirs) if nice else 0
+        self.niced = _set_autogroups(dirs, 19) if nice else 0
         self.dirs = dirs
         self.pages = [ctx.new_page() for ctx in self.ctxs]
         self.bytes = [0] * n
@@ -276,10 +272,6 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
     with serve_process(panel=True) as srv, sync_playwright() as p:
         httpx.post(f"{srv.base}/api/mode", json={"mode": "track", "controller": "nfl"})
         time.sleep(5.0)  # past the start's own work (imports, the first blocks)
-        with Probe(srv.base, srv.proc.pid) as probe:
-            time.sleep(min(seconds, 10.0))
-        out["no_browser"] = probe.figures()
-        cpu0 = probe.cpu_ms_per_s
         phases = (
             ("niced", n_browsers, True, False),
             ("niced_animated", n_browsers, True, True),
@@ -287,11 +279,12 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
             ("one_browser", 1, True, False),
         )
         for name, n, nice, animate in phases:
-            if name != phases[0][0]:  # the server's CPU without a browser drifts over the run (252-309
-                # ms/s): each phase's cost per browser is against a baseline of its own, just before it
-                with Probe(srv.base, srv.proc.pid) as probe:
-                    time.sleep(min(seconds, 10.0))
-                cpu0 = probe.cpu_ms_per_s
+            # the server's CPU without a browser drifts over the run (252-309 ms/s): each phase's
+            # cost per browser is against a baseline of its own, just before it
+            with Probe(srv.base, srv.proc.pid) as probe:
+                time.sleep(min(seconds, 10.0))
+            out.setdefault("no_browser", probe.figures())
+            cpu0 = probe.cpu_ms_per_s
             browsers = _Browsers(p, srv.panel, n, nice, animate)
             try:
                 out[name] = {
@@ -316,7 +309,6 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
                         _set_autogroups(browsers.dirs[2:3], 19)
                     out[name]["page_to_page_watcher_normal_p50_ms"] = float(np.percentile(shown, 50))
                     out[name]["page_to_page_watcher_normal_max_ms"] = float(shown.max())
-                if name == "niced":
                     out["work"] = _work(srv, browsers.pages[0], seconds)
                 if name == "one_browser":
                     out["speed_max_one_browser_steps_per_s"] = speed_max(srv.base)
