@@ -38,7 +38,7 @@ from server import commands as cm
 from server import procstat
 from server.capture import recover_partials
 from server.diagnoses import Diagnoses, QueueFullError
-from server.frames import FRAME_SIGNALS, EnvelopeCache, frame_signals
+from server.frames import FRAME_SIGNALS, EnvelopeCache, frame_signals, frame_state
 from server.hub import LATENESS_RING, Hub
 from server.live import LiveSettings
 from server.loop_process import LoopProcess
@@ -568,7 +568,9 @@ def create_app(cfg: ServeConfig) -> FastAPI:
                 if blocks:
                     seq = blocks[-1][0]
                 stats.blocks_lost += lost
-                state = cache.serialised(("state", seq, len(app_.state.clients)), lambda: state_with_clients(app_))
+                state = cache.serialised(
+                    ("state", seq, len(app_.state.clients)), lambda: frame_state(state_with_clients(app_))
+                )
                 sig = cache.serialised(("sig", first, seq, names), lambda b=blocks: frame_signals(cache, b, names))
                 frame = (seq, state, sig)
                 if frames.full():

@@ -74,8 +74,28 @@ class Capture:
     """a recording of it was cut short (kept readable)"""
     recovering: bool = False
     """failed (its writer died); the new writer's recovery of its file is awaited"""
+    _json: tuple | None = field(default=None, repr=False, compare=False)
 
     def to_json(self) -> dict:
+        """The capture as the state shows it: the same dict (do not mutate) until one of the
+        fields it shows changes. The loop's snapshot lists every capture it keeps (up to 50
+        finished ones) 100 times a second, and the loop's process sends the list only when it
+        is not the one it sent before (``server.loop_process``)."""
+        key = (
+            self.state,
+            self.reason,
+            len(self.recordings),
+            self.done_count,
+            self.sent,
+            self.lost,
+            self.partial,
+            self.trigger_s,
+        )
+        if self._json is None or self._json[0] != key:
+            self._json = (key, self._doc())
+        return self._json[1]
+
+    def _doc(self) -> dict:
         d = self.req.decimation
         return {
             "id": self.id,
@@ -122,6 +142,7 @@ class CaptureEngine:
         self.folder = Path(folder)
         self.dt = dt
         self.captures: dict[int, Capture] = {}
+        self._snapshot: list[dict] | None = None
         self._next_id = 1
         self._history: deque[Trace] = deque()
         self._history_n = 0  # samples in _history (a running count: summing 2000 blocks each block cost the loop)
@@ -314,13 +335,23 @@ class CaptureEngine:
         label = c.req.label or "capture"
         base = f"{stamp}_{label}" + (f"_{c.file_index}" if c.req.repeat > 1 else "")
         name, k = f"{base}.mcap", 1
-        while (self.folder / name).exists() or (self.folder / (name + PARTIAL_SUFFIX)).exists():
+        # names handed out here too: the writer makes a file only when it gets to it, and two
+        # captures started in the same second were given one name (the second overwrote the first)
+        taken = {n for x in self.captures.values() for n in (*x.recordings, x.current) if n}
+        while name in taken or (self.folder / name).exists() or (self.folder / (name + PARTIAL_SUFFIX)).exists():
             k += 1
             name = f"{base}-{k}.mcap"
         return name
 
     def snapshot(self) -> list[dict]:
-        return [c.to_json() for c in self.captures.values()]
+        """Every capture's :meth:`Capture.to_json`: the same list as the last call's while none
+        of them changed."""
+        out = [c.to_json() for c in self.captures.values()]
+        last = self._snapshot
+        if last is not None and len(last) == len(out) and all(a is b for a, b in zip(out, last, strict=True)):
+            return last
+        self._snapshot = out
+        return out
 
 
 class WriterProcess:

@@ -18,6 +18,23 @@ FRAME_SIGNALS = ("omega", "omega_ref", "error", "u", "friction_hat", "x", "theta
 BUCKETS_PER_BLOCK = 10
 MAX_POINTS = 240
 """most envelope points per signal in one frame"""
+FRAME_CAPTURES = 5
+"""finished captures a frame's state lists (the newest; those still running are always there)"""
+FINISHED = ("done", "failed", "cancelled")
+
+
+def frame_state(st: dict) -> dict:
+    """The state as a websocket frame carries it: what changes while one watches. Left out are
+    the per-cycle RMS history (``cycle_rms_history_rps``, up to 200 cycles) and all but the newest
+    FRAME_CAPTURES finished captures (the engine keeps 50): ``GET /api/state`` has both. With them,
+    a frame's state grew from 4 to 32 kB over the first ten minutes of a soak (a capture every
+    10 s, a cycle every 2.5 s), sent 30 times a second to every client."""
+    caps = st.get("captures") or []
+    keep = {c["id"] for c in caps if c["state"] in FINISHED}
+    keep = set(sorted(keep)[-FRAME_CAPTURES:])
+    out = {k: v for k, v in st.items() if k != "cycle_rms_history_rps"}
+    out["captures"] = [c for c in caps if c["state"] not in FINISHED or c["id"] in keep]
+    return out
 
 
 def envelope(t: np.ndarray, signals: dict[str, np.ndarray], n_buckets: int) -> dict:

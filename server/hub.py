@@ -63,8 +63,10 @@ class Hub:
         self._state: dict = {}
         self._listeners: list[Callable[[], None]] = []
         self._artifacts: dict = {}
-        self._lat = np.zeros(LATENESS_RING)  # lateness of each block [s], a ring
-        self._steal = np.zeros(LATENESS_RING)  # CPU time the hypervisor took during each block [s]
+        # written through now (np.full), where np.zeros' pages would come one by one as the ring
+        # fills: 1 MB of RSS growth over the first 5.5 minutes of a soak
+        self._lat = np.full(LATENESS_RING, 0.0)  # lateness of each block [s], a ring
+        self._steal = np.full(LATENESS_RING, 0.0)  # CPU time the hypervisor took during each block [s]
         self._lat_n = 0  # blocks recorded so far
 
     def publish(self, trace: Trace, state: dict) -> int:

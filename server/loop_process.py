@@ -97,10 +97,26 @@ class _ChildHub:
         self.answered.set()
 
 
+SLOW_STATE = ("captures", "cycle_rms_history_rps")
+"""state members the loop's snapshot keeps as the same object while they do not change (up to 50
+captures, 200 cycles: 30 kB pickled, 100 times a second, where the rest of the state is 4 kB)"""
+
+
+def _slim(state: dict, sent: dict) -> dict:
+    """``state`` without the SLOW_STATE members that are the very objects sent last time: their
+    names go in ``"_same"``, and the parent takes them from the state it holds."""
+    same = [k for k in SLOW_STATE if k in state and k in sent and state[k] is sent[k]]
+    sent.update({k: state[k] for k in SLOW_STATE if k in state})
+    if not same:
+        return state
+    return {**{k: v for k, v in state.items() if k not in same}, "_same": same}
+
+
 def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
     """The child's sender: drain the queue, merge consecutive blocks into one trace, send."""
     name_thread("stribeck-send")
     last_state = None
+    sent: dict = {}  # the SLOW_STATE members last sent
     while not stop.is_set():
         hub.wake.wait(0.1)
         hub.wake.clear()
@@ -115,11 +131,11 @@ def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
                 state = item[2]
                 continue
             if blocks:  # keep order: a command's answer comes after the block that applied it
-                msg.append(_merged(hub, blocks, state, state is not last_state))
+                msg.append(_merged(hub, blocks, state, state is not last_state, sent))
                 last_state, blocks = state, []
             msg.append(item)
         if blocks:
-            msg.append(_merged(hub, blocks, state, state is not last_state))
+            msg.append(_merged(hub, blocks, state, state is not last_state, sent))
             last_state = state
         late = [hub.lateness.popleft() for _ in range(len(hub.lateness))]
         if late:
@@ -133,7 +149,7 @@ def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
         hub.answered.wait(max(SEND_EVERY_S, samples / MAX_SAMPLES_PER_S))
 
 
-def _merged(hub: _ChildHub, blocks: list[Trace], state: dict, new_state: bool):
+def _merged(hub: _ChildHub, blocks: list[Trace], state: dict, new_state: bool, sent: dict):
     """One trace of the newest MAX_SAMPLES_PER_SEND samples of ``blocks`` (all of them at
     x1 and x10; at max speed, where a block holds 10 000 samples of simulated time that
     passes in a millisecond, the display gets the newest part of each batch)."""
@@ -147,7 +163,7 @@ def _merged(hub: _ChildHub, blocks: list[Trace], state: dict, new_state: bool):
     if len(tr) > MAX_SAMPLES_PER_SEND:
         tr = Trace({k: v[-MAX_SAMPLES_PER_SEND:] for k, v in tr.signals.items()}, tr.meta)
     hub.blocks_dropped += len(blocks) - len(keep)
-    return ("block", tr, state if new_state else None, hub.blocks_dropped)
+    return ("block", tr, _slim(state, sent) if new_state else None, hub.blocks_dropped)
 
 
 def loop_main(commands, out, settings: LiveSettings, recordings: Path, parent_pid: int) -> None:
@@ -265,6 +281,9 @@ class LoopProcess:
                 kind = item[0]
                 if kind == "block":
                     _, tr, state, not_shown = item
+                    if state is not None and "_same" in state:  # members unchanged since the last
+                        same = state.pop("_same")
+                        state = {**state, **{k: self._state[k] for k in same}}
                     if state is not None or not_shown != self._not_shown:
                         self._state = {**(state or self._state), "blocks_not_shown": not_shown}
                         self._not_shown = not_shown

@@ -131,6 +131,8 @@ class LoopThread(threading.Thread):
         self._train_cancel = threading.Event()
         self.training: Training | None = None
         self._cycles: CycleRms | None = None
+        self._history_key: tuple | None = None
+        self._history: list[float] = []
         self._runs = {"follow": 0, "sat": 0}
         self._lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)
         self._prev_late = 0.0  # the last block's lateness [s]
@@ -658,6 +660,14 @@ class LoopThread(threading.Thread):
         or more of them)"""
         return self._cycles.values if self._cycles is not None else []
 
+    def _cycle_history(self) -> list[float]:
+        """The newest CYCLE_HISTORY cycles' RMS [rps]: the same list until a cycle closes (the
+        loop's process sends it only when it is not the one it sent before)."""
+        key = (self._cycles, self._cycles.count if self._cycles is not None else 0)
+        if self._history_key is None or self._history_key[0] is not key[0] or self._history_key[1] != key[1]:
+            self._history_key, self._history = key, self.cycle_rms[-CYCLE_HISTORY:]
+        return self._history
+
     # --- state -----------------------------------------------------------------------------
     def _lateness_stats(self) -> dict:
         """Percentiles of the lateness window [ms], recomputed at most every LATENESS_EVERY_S:
@@ -705,7 +715,7 @@ class LoopThread(threading.Thread):
             "cycle_rms_rps": self.cycle_rms[-1] if self.cycle_rms else None,
             "mean_cycle_rms_rps": self._cycles.mean_rps if self._cycles is not None else None,
             "cycles": self._cycles.count if self._cycles is not None else 0,
-            "cycle_rms_history_rps": self.cycle_rms[-CYCLE_HISTORY:],
+            "cycle_rms_history_rps": self._cycle_history(),
             "trip": self.trip,
             "error": self.error,
             "identification": ident,

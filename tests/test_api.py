@@ -411,3 +411,32 @@ def test_frames_envelope_keeps_peaks(srv):
     blocks, _ = app_of(server).state.hub.since(0)
     u = np.concatenate([tr["u"] for _, tr in blocks])
     assert np.isfinite(u).all() and math.isfinite(float(hi.max()))
+
+
+def test_frames_carry_the_live_state_and_the_newest_finished_captures(srv):
+    """A frame's state leaves out what only grows while one watches (the per-cycle RMS history,
+    all but the newest FRAME_CAPTURES finished captures); GET /api/state keeps them all."""
+    from server.frames import FRAME_CAPTURES
+
+    base, _ = srv
+    ids = []
+    for _ in range(FRAME_CAPTURES + 2):
+        r = httpx.post(f"{base}/api/captures", json={"signals": ["omega"], "length_s": 0.05})
+        assert r.status_code == 200, r.text
+        ids.append(r.json()["id"])
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        st = httpx.get(f"{base}/api/state").json()
+        if sum(c["state"] == "done" for c in st["captures"]) == len(ids):
+            break
+        time.sleep(0.2)
+    else:
+        raise AssertionError(f"captures did not finish: {st['captures']}")
+    assert "cycle_rms_history_rps" in st
+    names = [c["recording"] for c in st["captures"]]
+    assert len(set(names)) == len(ids), f"captures started in one second share a file: {names}"
+    with connect(ws_url(base)) as ws:
+        f = frames(ws)
+    assert "cycle_rms_history_rps" not in f["state"]
+    assert [c["id"] for c in f["state"]["captures"]] == ids[-FRAME_CAPTURES:]
+    assert f["state"]["captures"][-1] == next(c for c in st["captures"] if c["id"] == ids[-1])
