@@ -438,5 +438,6 @@ def test_frames_carry_the_live_state_and_the_newest_finished_captures(srv):
     with connect(ws_url(base)) as ws:
         f = frames(ws)
     assert "cycle_rms_history_rps" not in f["state"]
+    assert "_same" not in st and "_same" not in f["state"]  # the loop process's shorthand stays inside
     assert [c["id"] for c in f["state"]["captures"]] == ids[-FRAME_CAPTURES:]
     assert f["state"]["captures"][-1] == next(c for c in st["captures"] if c["id"] == ids[-1])
