@@ -664,7 +664,7 @@ class LoopThread(threading.Thread):
         """The newest CYCLE_HISTORY cycles' RMS [rps]: the same list until a cycle closes (the
         loop's process sends it only when it is not the one it sent before)."""
         key = (self._cycles, self._cycles.count if self._cycles is not None else 0)
-        if self._history_key is None or self._history_key[0] is not key[0] or self._history_key[1] != key[1]:
+        if key != self._history_key:  # (a CycleRms compares by identity)
             self._history_key, self._history = key, self.cycle_rms[-CYCLE_HISTORY:]
         return self._history
 
