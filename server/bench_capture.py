@@ -14,6 +14,7 @@ import orjson
 
 from core.experiments.track import track
 from core.recording.mcap_io import TraceWriter, info
+from server.capture import FINISHED
 from server.subprocess_server import serve_process
 
 FULL_RATE_HZ = 1e4
@@ -92,7 +93,7 @@ def _terminal(http, cid: int, since: float, timeout_s: float = 60.0) -> tuple[di
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         c = http.get(f"/api/captures/{cid}").json()
-        if c["state"] in ("done", "failed", "cancelled"):
+        if c["state"] in FINISHED:
             return c, time.monotonic() - since
         time.sleep(0.01)
     return c, float("inf")
@@ -143,7 +144,7 @@ def faults() -> dict:
                     if now_size > size:
                         grew, size = time.monotonic(), now_size
                     c = http.get(f"/api/captures/{cid}").json()
-                    if c["state"] in ("done", "failed", "cancelled"):
+                    if c["state"] in FINISHED:
                         break
                     time.sleep(0.002)
                 end = time.monotonic()

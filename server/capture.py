@@ -47,6 +47,8 @@ POLL_EVERY_S = 0.05
 """the engine reads the writer's answers and checks that it lives this often [s]"""
 CLOSE_TIMEOUT_S = 10.0
 """a file the writer has not finished this long after its last sample fails the capture [s]"""
+FINISHED = ("done", "failed", "cancelled")
+"""the states a capture ends in"""
 
 
 @dataclass
@@ -160,7 +162,7 @@ class CaptureEngine:
         d = req.decimation
         c.total = max(d, round(req.length_s / self.dt / d) * d)
         self.captures[cid] = c
-        old = [k for k, v in self.captures.items() if v.state in ("done", "failed", "cancelled")]
+        old = [k for k, v in self.captures.items() if v.state in FINISHED]
         for k in old[:-50]:  # keep the last 50 finished ones in the state
             del self.captures[k]
         return cid

@@ -13,6 +13,7 @@ import numpy as np
 import orjson
 
 from core.trace import Trace
+from server.capture import FINISHED
 
 FRAME_SIGNALS = ("omega", "omega_ref", "error", "u", "friction_hat", "x", "theta")
 BUCKETS_PER_BLOCK = 10
@@ -20,7 +21,6 @@ MAX_POINTS = 240
 """most envelope points per signal in one frame"""
 FRAME_CAPTURES = 5
 """finished captures a frame's state lists (the newest; those still running are always there)"""
-FINISHED = ("done", "failed", "cancelled")
 
 
 def frame_state(st: dict) -> dict:

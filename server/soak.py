@@ -27,6 +27,7 @@ from websockets.sync.client import connect
 
 from core.errors import StribeckError
 from server import procstat
+from server.capture import FINISHED
 from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
 
 TARGETS = {"rss_growth": 0.05, "lateness_p99_ms": 2.0, "lateness_p99_with_diagnosis_ms": 5.0}
@@ -271,7 +272,7 @@ def soak(
                 lat = http.get(f"{base}/api/loop/lateness", params={"blocks": st["blocks"] - blocks0}).json()
                 blocks0 = st["blocks"]
                 for c in st["captures"]:
-                    if c["state"] in ("done", "failed", "cancelled") and c["id"] not in checked:
+                    if c["state"] in FINISHED and c["id"] not in checked:
                         checked.add(c["id"])
                         captures += 1
                         lost += c["samples_lost"]

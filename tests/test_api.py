@@ -12,7 +12,7 @@ from dataclasses import replace
 import httpx
 import numpy as np
 import pytest
-from serverutil import app_of, running_server
+from serverutil import app_of, running_server, wait_state
 from websockets.sync.client import connect
 
 from core.control import PIDGains
@@ -424,14 +424,7 @@ def test_frames_carry_the_live_state_and_the_newest_finished_captures(srv):
         r = httpx.post(f"{base}/api/captures", json={"signals": ["omega"], "length_s": 0.05})
         assert r.status_code == 200, r.text
         ids.append(r.json()["id"])
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        st = httpx.get(f"{base}/api/state").json()
-        if sum(c["state"] == "done" for c in st["captures"]) == len(ids):
-            break
-        time.sleep(0.2)
-    else:
-        raise AssertionError(f"captures did not finish: {st['captures']}")
+    st = wait_state(base, lambda s: sum(c["state"] == "done" for c in s["captures"]) == len(ids), timeout_s=60)
     assert "cycle_rms_history_rps" in st
     names = [c["recording"] for c in st["captures"]]
     assert len(set(names)) == len(ids), f"captures started in one second share a file: {names}"
