@@ -133,6 +133,37 @@ def test_cogging_is_found_named_and_closed(cogging_probe):
     assert g["velocity_prediction"]["after_rps2"] < g["velocity_prediction"]["before_rps2"]
 
 
+def test_the_shared_base_scan_fits_what_the_joined_designs_fit(null_probe):
+    """_scan_extra (the base's residuals, never the joined designs) against the least squares
+    on [base, extra] for every grid point: the same grid point chosen, the same fit, also with a
+    column that is zero on every fitting row (a bump off the stroke) and with no base at all."""
+    from core.diagnosis.candidates import Channel, _scan, _scan_extra, base_design, u_channel
+
+    rec = prepare(null_probe)
+    nom = fit_nominal(rec, rec.fit)
+    ch = u_channel(rec)
+    rng = np.random.default_rng(5)
+    B0 = base_design(rec, nom)
+    E = rng.normal(size=(6, rec.n, 2)) * 0.01
+    E[:, :, 0] += np.sin(rec.omega * np.arange(1, 7)[:, None])[:, :]  # grid points that differ
+    E[3, :, 1] = 0.0
+    E[4, :, :] = 0.0
+    E[4, 10:20, 0] = 1.0
+    E[4, rec.fit, 0] = 0.0  # nothing on the fitting rows
+    y = ch.y + 0.05 * E[2, :, 0]  # grid point 2 is the one in the data
+    ch = Channel("u", y, ch.sel)
+    for base in (B0, np.zeros((rec.n, 0))):
+        X = np.concatenate([np.broadcast_to(base, (E.shape[0], *base.shape)), E], axis=2)
+        k, coef, pred = _scan(X, ch, rec, "cpu")
+        k2, coef2, pred2, base_pred = _scan_extra(base, E, ch, rec, "cpu")
+        assert k2 == k == (2 if base.shape[1] else k)  # without the base the friction in y decides
+        np.testing.assert_allclose(coef2, coef, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(pred2, pred, rtol=0, atol=1e-12)
+        if base.shape[1]:
+            full = _scan(base[None], ch, rec, "cpu")[2]
+            np.testing.assert_allclose(base_pred, full, rtol=0, atol=1e-12)
+
+
 def test_the_contact_model_follows_the_carriage_behind_a_gear_play():
     """``_contact`` driven by the motor of a noise-free backlash recording, with the unit's own
     friction and the stand-in's contact (300 Hz), puts the carriage where the recording has it
@@ -171,6 +202,32 @@ def test_backlash_is_found_with_its_play_and_closes_the_gap():
     top = {e["name"]: e for e in doc["effects"]}["backlash"]
     assert top["heldout_shrink"] > 0.8
     assert 0.010 < top["params"]["gap_rev"] < 0.025  # the play and the contact's compliance trade a little
+
+
+def test_a_drift_beside_a_gear_play_is_found_second_with_its_fall():
+    effects = (make_effect("backlash", gap_rev=0.018), make_effect("thermal_drift", fall_per_min=0.3))
+    doc = diagnose(record("gap-probe", build_standin(None, effects, seed=SEED), seed=SEED), closed_loop=False)
+    assert doc["found"] == ["backlash", "thermal_drift"]
+    drift = {e["name"]: e for e in doc["second_effect_candidates"]}["thermal_drift"]
+    assert drift["significant"] and drift["by"] == "DRIFT_SECOND_FLOORS"  # not half of its channel
+    assert drift["null_floors_closed"] > 4.0 and drift["gain_A2"] > 0.0  # it closes more of the common gap
+    alone = {e["name"]: e for e in doc["effects"]}["backlash"]["heldout_shrink"]
+    assert drift["heldout_shrink"] > alone
+    assert drift["params"]["fall_per_min"] == pytest.approx(0.3, rel=0.15)  # refitted beside the play
+
+
+def test_a_rising_viscous_friction_is_no_drift_from_a_cold_start():
+    from core.diagnosis.candidates import Fitted
+    from core.diagnosis.pipeline import DRIFT_SECOND_FLOORS, _drift_beside
+
+    def drift(fall):
+        return Fitted("thermal_drift", "u", {"fall_per_min": fall}, 2, 1.0, 0.5, np.zeros(1))
+
+    assert _drift_beside(drift(0.3), DRIFT_SECOND_FLOORS * 2)
+    assert not _drift_beside(drift(-0.16), DRIFT_SECOND_FLOORS * 2)  # friction that rises
+    assert not _drift_beside(drift(0.3), DRIFT_SECOND_FLOORS * 0.9)
+    assert not _drift_beside(drift(float("nan")), DRIFT_SECOND_FLOORS * 2)
+    assert not _drift_beside(drift(0.3), None)  # no null recording
 
 
 def test_what_a_recording_cannot_reveal():

@@ -91,6 +91,41 @@ def _scan(X: np.ndarray, ch: Channel, rec: Recording, device: str) -> tuple[int,
     return k, coef[k], pred[k]
 
 
+def _scan_extra(
+    B0: np.ndarray, E: np.ndarray, ch: Channel, rec: Recording, device: str
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """``_scan`` over the designs [B0, E[b]] (B0: N x p0 columns shared by all, E: B x N x q),
+    solved without building them: the extra columns' coefficients from what the base columns
+    leave of y and of each E[b] on the fitting rows (Frisch-Waugh-Lovell), the base's from the
+    rest; the same least-squares fits as ``_scan`` on the joined designs, in a fraction of the
+    memory traffic. Returns (index, coefficients [base, extra], prediction, base-only prediction)."""
+    f = torch.as_tensor(rec.fit & ch.sel, device=device)
+    A0 = torch.as_tensor(B0, dtype=torch.float64, device=device)
+    y = torch.as_tensor(ch.y, dtype=torch.float64, device=device)[f]
+    s0 = A0[f].abs().amax(dim=0).clamp_min(1e-30)
+    U, S, Vh = torch.linalg.svd(A0[f] / s0, full_matrices=False)
+    cut = (S[0] if len(S) else 0.0) * torch.finfo(torch.float64).eps * max(U.shape)  # gelsd's
+    keep = S.gt(cut)
+    U, S, Vh = U[:, keep], S[keep], Vh[keep]
+    Ef = torch.as_tensor(E, dtype=torch.float64, device=device)[:, f, :]
+    se = Ef.abs().amax(dim=1, keepdim=True).clamp_min(1e-30)
+    Ef = Ef / se
+    ry = y - U @ (U.T @ y)
+    rE = Ef - torch.einsum("nr,brq->bnq", U, torch.einsum("nr,bnq->brq", U, Ef))
+    G = rE.transpose(1, 2) @ rE
+    b = torch.einsum("bnq,n->bq", rE, ry)
+    ce = (torch.linalg.pinv(G, hermitian=True) @ b.unsqueeze(-1)).squeeze(-1)
+    rss = ry @ ry - (b * ce).sum(dim=1)
+    k = int(torch.argmin(rss))
+    base_of = lambda r: (Vh.T @ ((U.T @ r) / S)) / s0  # noqa: E731  the base's coefficients for rows r
+    c0 = base_of(y - Ef[k] @ ce[k])
+    coef = torch.cat([c0, ce[k] / se[k, 0]])
+    Ek = torch.as_tensor(E[k], dtype=torch.float64, device=device)
+    pred = A0 @ c0 + Ek @ coef[len(c0) :]
+    base_pred = A0 @ base_of(y)
+    return k, coef.cpu().numpy(), pred.cpu().numpy(), base_pred.cpu().numpy()
+
+
 # --- the u channel ------------------------------------------------------------------------------
 def u_channel(rec: Recording) -> Channel:
     return Channel("u", rec.u - J_PRIME * rec.domega, rec.moving)
@@ -111,11 +146,9 @@ def _u_fitted(name, rec, nom, extra_cols, params_of, n_params, device, base=None
     """A u-channel candidate whose extra regressors form a grid (B x N x q)."""
     ch = u_channel(rec) if y is None else Channel("u", y, rec.moving)
     B0 = base_design(rec, nom) if base is None else base
-    X = np.concatenate([np.broadcast_to(B0, (extra_cols.shape[0], *B0.shape)), extra_cols], axis=2)
-    k, coef, pred = _scan(X, ch, rec, device)
+    k, coef, pred, base_pred = _scan_extra(B0, extra_cols, ch, rec, device)
     held = ~rec.fit & ch.sel
     u_hat = rec.u - (ch.y - pred)
-    base_pred = batched_lstsq(B0[None], ch.y, rec.fit & ch.sel, device)[1][0]
     q = extra_cols.shape[2]
     correction = extra_cols[k] @ coef[-q:] if name != "dynamic_friction" else None
     return Fitted(
@@ -175,42 +208,49 @@ def cand_direction_asymmetry(rec, nom, device="cpu"):
 
 
 def cand_position_friction(rec, nom, device="cpu"):
+    """Friction along the stroke: the Coulomb + Stribeck level times a sine of the position
+    (wavelength scanned) or a raised-cosine bump (centre and width scanned), the best grid
+    point then refined between its neighbours (a bump 1.2 cm wide, 2 mm off the nearest of
+    centres 5.4 mm apart, leaves 40 % of itself)."""
     if rec.x is None and rec.theta is None:
         return None
     x = rec.position_m
     lev = _levels(rec.omega, nom)
+
+    def cols(p):
+        if p[0] == "sine":
+            a = 2 * np.pi * x / p[1]
+            return np.column_stack([lev * np.sin(a), lev * np.cos(a)])
+        d = x - p[1]
+        b = np.where(np.abs(d) < p[2] / 2, 0.5 * (1 + np.cos(2 * np.pi * d / p[2])), 0.0)
+        return np.column_stack([lev * b, np.zeros_like(b)])
+
+    def fit(points):
+        def params(k, c):
+            p = points[k]
+            if p[0] == "sine":
+                a, b = c[-2], c[-1]
+                phase = float(math.atan2(b, a) % (2 * math.pi))
+                return {"shape": "sine", "amplitude": float(math.hypot(a, b)), "wavelength_m": float(p[1]),
+                        "phase_rad": phase}  # fmt: skip
+            return {"shape": "bump", "amplitude": float(c[-2]), "center_m": float(p[1]), "width_m": float(p[2])}
+
+        return _u_fitted("position_friction", rec, nom, np.stack([cols(p) for p in points]), params, 4, device)
+
     waves = np.geomspace(0.04, 0.25, 28)
-    grid = [np.column_stack([lev * np.sin(2 * np.pi * x / lam), lev * np.cos(2 * np.pi * x / lam)]) for lam in waves]
     lo, hi = np.percentile(x, [1, 99])
     centers = np.linspace(lo, hi, 24)
     widths = np.array([0.01, 0.015, 0.02, 0.025, 0.035])
-    bumps = []
-    for c in centers:
-        for wd in widths:
-            d = x - c
-            b = np.where(np.abs(d) < wd / 2, 0.5 * (1 + np.cos(2 * np.pi * d / wd)), 0.0)
-            bumps.append(np.column_stack([lev * b, np.zeros_like(b)]))
-    extra = np.stack(grid + bumps)
-    n_sine = len(grid)
-
-    def params(k, c):
-        if k < n_sine:
-            a, b = c[-2], c[-1]
-            return {
-                "shape": "sine",
-                "amplitude": float(math.hypot(a, b)),
-                "wavelength_m": float(waves[k]),
-                "phase_rad": float(math.atan2(b, a) % (2 * math.pi)),
-            }
-        j = k - n_sine
-        return {
-            "shape": "bump",
-            "amplitude": float(c[-2]),
-            "center_m": float(centers[j // len(widths)]),
-            "width_m": float(widths[j % len(widths)]),
-        }
-
-    return _u_fitted("position_friction", rec, nom, extra, params, 4, device)
+    grid = [("sine", lam) for lam in waves] + [("bump", c, wd) for c in centers for wd in widths]
+    best = grid[fit(grid).extra["grid_index"]]
+    if best[0] == "sine":  # the neighbours' wavelengths, the best one in the middle
+        step = waves[1] / waves[0]
+        fine = [("sine", lam) for lam in best[1] * np.geomspace(1 / step, step, 9)]
+    else:
+        dc = centers[1] - centers[0]
+        wds = best[2] * np.geomspace(0.8, 1.25, 5)
+        fine = [("bump", c, wd) for c in best[1] + np.linspace(-dc, dc, 9) for wd in wds]
+    return fit(fine)
 
 
 def cand_cogging(rec, nom, device="cpu"):

@@ -47,6 +47,13 @@ metric up to this fraction of the gap before worse than the first effect alone: 
 can lie in what the first one's u model already carries (a string's stretch carries the
 friction, so a direction asymmetry beside it shows in the Coulomb offset, not in the current
 residual)"""
+DRIFT_SECOND_FLOORS = 4.0
+"""a thermal drift beside a first effect is found when, refitted with it, it removes this many
+null floors of its channel and its viscous friction falls (a drift from a cold start): the half
+of the explainable mean square (MIN_SCORE) cannot be asked of it there, as what the first
+effect's model misses counts as explainable and no model re-simulated holds that (see the
+README's "A drift beside another effect"). Set on the seeds the README names, then checked on
+fresh ones."""
 HORIZON_S = 0.02
 """the short-horizon velocity prediction [s]"""
 
@@ -162,6 +169,13 @@ def _top(scored: list) -> list:
     return [max((e for e in sig if e[1]["score"] >= best - TIE), key=lambda e: e[2])]
 
 
+def _drift_beside(f: Fitted, floors_closed: float | None) -> bool:
+    """A drift refitted beside a first effect: it removes more than DRIFT_SECOND_FLOORS null
+    floors of its channel and its viscous friction falls."""
+    falls = (f.params.get("fall_per_min") or 0.0) > 0.0
+    return bool(falls and floors_closed is not None and floors_closed > DRIFT_SECOND_FLOORS)
+
+
 def _clean(v):
     if isinstance(v, float):
         return v if math.isfinite(v) else None
@@ -260,7 +274,11 @@ def diagnose(
             floors_closed = closed / c2["null_floor"] if c2.get("null_floor") else None
             tried2.append({"name": f.name, "score": c2["score"], "channel_score": c2["channel_score"],
                            "null_floors_closed": floors_closed, "significant": c2["significant"],
-                           "gain_A2": float(gain), "heldout_shrink": float(cand[2])})  # fmt: skip
+                           "gain_A2": float(gain), "heldout_shrink": float(cand[2]),
+                           "params": cand[0].params})  # fmt: skip
+            if f.name == "thermal_drift" and not c2["significant"] and _drift_beside(cand[0], floors_closed):
+                cand = (cand[0], {**c2, "significant": True, "by": "DRIFT_SECOND_FLOORS"}, cand[2])
+                tried2[-1].update(significant=True, by="DRIFT_SECOND_FLOORS")
             if cand[1]["significant"] and gain > -slack and (best2 is None or cand[1]["score"] > best2[1]["score"]):
                 best2 = cand
         if best2 is not None:
