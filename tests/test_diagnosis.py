@@ -145,7 +145,7 @@ def test_the_shared_base_scan_fits_what_the_joined_designs_fit(null_probe):
     rng = np.random.default_rng(5)
     B0 = base_design(rec, nom)
     E = rng.normal(size=(6, rec.n, 2)) * 0.01
-    E[:, :, 0] += np.sin(rec.omega * np.arange(1, 7)[:, None])[:, :]  # grid points that differ
+    E[:, :, 0] += np.sin(rec.omega * np.arange(1, 7)[:, None])  # grid points that differ
     E[3, :, 1] = 0.0
     E[4, :, :] = 0.0
     E[4, 10:20, 0] = 1.0
@@ -156,10 +156,11 @@ def test_the_shared_base_scan_fits_what_the_joined_designs_fit(null_probe):
         X = np.concatenate([np.broadcast_to(base, (E.shape[0], *base.shape)), E], axis=2)
         k, coef, pred = _scan(X, ch, rec, "cpu")
         k2, coef2, pred2, base_pred = _scan_extra(base, E, ch, rec, "cpu")
-        assert k2 == k == (2 if base.shape[1] else k)  # without the base the friction in y decides
+        assert k2 == k
         np.testing.assert_allclose(coef2, coef, rtol=1e-8, atol=1e-12)
         np.testing.assert_allclose(pred2, pred, rtol=0, atol=1e-12)
-        if base.shape[1]:
+        if base.shape[1]:  # (without the base the friction in y decides the grid point)
+            assert k == 2
             full = _scan(base[None], ch, rec, "cpu")[2]
             np.testing.assert_allclose(base_pred, full, rtol=0, atol=1e-12)
 
