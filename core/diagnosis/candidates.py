@@ -225,24 +225,12 @@ def cand_position_friction(rec, nom, device="cpu"):
         b = np.where(np.abs(d) < p[2] / 2, 0.5 * (1 + np.cos(2 * np.pi * d / p[2])), 0.0)
         return np.column_stack([lev * b, np.zeros_like(b)])
 
-    def fit(points):
-        def params(k, c):
-            p = points[k]
-            if p[0] == "sine":
-                a, b = c[-2], c[-1]
-                phase = float(math.atan2(b, a) % (2 * math.pi))
-                return {"shape": "sine", "amplitude": float(math.hypot(a, b)), "wavelength_m": float(p[1]),
-                        "phase_rad": phase}  # fmt: skip
-            return {"shape": "bump", "amplitude": float(c[-2]), "center_m": float(p[1]), "width_m": float(p[2])}
-
-        return _u_fitted("position_friction", rec, nom, np.stack([cols(p) for p in points]), params, 4, device)
-
     waves = np.geomspace(0.04, 0.25, 28)
     lo, hi = np.percentile(x, [1, 99])
     centers = np.linspace(lo, hi, 24)
     widths = np.array([0.01, 0.015, 0.02, 0.025, 0.035])
     grid = [("sine", lam) for lam in waves] + [("bump", c, wd) for c in centers for wd in widths]
-    best = grid[fit(grid).extra["grid_index"]]
+    best = grid[_scan_extra(base_design(rec, nom), np.stack([cols(p) for p in grid]), u_channel(rec), rec, device)[0]]
     if best[0] == "sine":  # the neighbours' wavelengths, the best one in the middle
         step = waves[1] / waves[0]
         fine = [("sine", lam) for lam in best[1] * np.geomspace(1 / step, step, 9)]
@@ -250,7 +238,16 @@ def cand_position_friction(rec, nom, device="cpu"):
         dc = centers[1] - centers[0]
         wds = best[2] * np.geomspace(0.8, 1.25, 5)
         fine = [("bump", c, wd) for c in best[1] + np.linspace(-dc, dc, 9) for wd in wds]
-    return fit(fine)
+
+    def params(k, c):
+        p = fine[k]
+        if p[0] == "sine":
+            a, b = c[-2], c[-1]
+            amp, phase = float(math.hypot(a, b)), float(math.atan2(b, a) % (2 * math.pi))
+            return {"shape": "sine", "amplitude": amp, "wavelength_m": float(p[1]), "phase_rad": phase}
+        return {"shape": "bump", "amplitude": float(c[-2]), "center_m": float(p[1]), "width_m": float(p[2])}
+
+    return _u_fitted("position_friction", rec, nom, np.stack([cols(p) for p in fine]), params, 4, device)
 
 
 def cand_cogging(rec, nom, device="cpu"):
