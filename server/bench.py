@@ -219,24 +219,39 @@ def headless_steps_per_s(seconds: float = 3.0) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def speed_max(base: str, seconds: float = 5.0) -> float:
-    """Steps per second of the server's loop at speed ``max`` [steps/s], back to x1 after."""
-    httpx.patch(f"{base}/api/params", json={"speed": "max"})
-    time.sleep(1.0)
-    s0, t0 = httpx.get(f"{base}/api/state").json()["sim_time_s"], time.perf_counter()
-    time.sleep(seconds)
-    s1, t1 = httpx.get(f"{base}/api/state").json()["sim_time_s"], time.perf_counter()
-    httpx.patch(f"{base}/api/params", json={"speed": "1"})
-    httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
+def speed_max(base: str, pairs: int = 3, seconds: float = 3.0) -> dict:
+    """The server's loop at speed ``max`` against the headless loop in this process, in
+    ``pairs`` alternations of the two (``seconds`` each; the host's share of the CPUs changes
+    from minute to minute): the median of each [steps/s] and of the pairs' ratios. Back to x1
+    after each, Track restarted at the end. Raises if the loop left Track meanwhile (a trip:
+    a rig at rest steps faster than one that tracks)."""
     from core.params import NOMINAL_RIG
 
-    return (s1 - s0) / (t1 - t0) / NOMINAL_RIG.dt_s
+    rows = []
+    for _ in range(pairs):
+        headless = headless_steps_per_s(seconds)
+        httpx.patch(f"{base}/api/params", json={"speed": "max"})
+        time.sleep(1.0)
+        st0, t0 = httpx.get(f"{base}/api/state").json(), time.perf_counter()
+        time.sleep(seconds)
+        st1, t1 = httpx.get(f"{base}/api/state").json(), time.perf_counter()
+        httpx.patch(f"{base}/api/params", json={"speed": "1"})
+        if st1["mode"] != "track" or st1["trip"] is not None:
+            raise RuntimeError(f"the loop left Track at speed max ({st1['mode']}, trip {st1['trip']})")
+        rows.append((headless, (st1["sim_time_s"] - st0["sim_time_s"]) / (t1 - t0) / NOMINAL_RIG.dt_s))
+    httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
+    h, m = np.array(rows).T
+    return {
+        "headless_steps_per_s": float(np.median(h)),
+        "speed_max_steps_per_s": float(np.median(m)),
+        "speed_max_ratio": float(np.median(m / h)),
+        "speed_max_pairs_steps_per_s": rows,
+    }
 
 
 def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int = 500) -> dict:
     """Runs ``stribeck serve`` as its own process (browsers are other processes too) and
     drives it from this one."""
-    headless = headless_steps_per_s()
     with serve_process() as srv:
         httpx.post(f"{srv.base}/api/mode", json={"mode": "track", "controller": "nfl"})
         time.sleep(5.0)  # past the start's own work (imports, the first blocks)
@@ -244,10 +259,7 @@ def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int 
         with Probe(srv.base, srv.proc.pid) as probe:
             conn = asyncio.run(_connections(srv.base.replace("http", "ws") + "/ws", connections, min(10.0, seconds)))
         phases["connections"] = {**conn, **probe.figures()}
-        max_sps = speed_max(srv.base)
-        # the host's share of the CPUs changes from minute to minute: the headless rate again, in
-        # the same minute, and the better of the two is the baseline (the lower ratio)
-        headless = max(headless, headless_steps_per_s())
+        speed = speed_max(srv.base)
         scheduling = probe.state.get("loop_scheduling")
         where = "process" if probe.state.get("loop_process") else "thread"
         t0 = time.perf_counter()
@@ -264,9 +276,7 @@ def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int 
         **phases,
         "loop": where,
         "loop_scheduling": scheduling,
-        "headless_steps_per_s": headless,
-        "speed_max_steps_per_s": max_sps,
-        "speed_max_ratio": max_sps / headless,
+        **speed,
         "shutdown_s": shutdown,
         "targets": TARGETS,
         "meets_targets": bool(
@@ -275,7 +285,7 @@ def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int 
             and phases["connections"]["lateness_p99_ms"] < TARGETS["lateness_p99_ms"]
             and (c10["round_trip_p99_without_steal_ms"] or 0.0) < TARGETS["round_trip_p99_ms"]
             and shutdown < TARGETS["shutdown_s"]
-            and max_sps / headless >= TARGETS["speed_max_ratio"]
+            and speed["speed_max_ratio"] >= TARGETS["speed_max_ratio"]
         ),
     }
 
@@ -339,7 +349,8 @@ def format_bench_server(d: dict) -> str:
     )
     lines.append(
         f"  speed max: {d['speed_max_steps_per_s'] / 1e6:.2f} M steps/s against {d['headless_steps_per_s'] / 1e6:.2f} "
-        f"headless ({d['speed_max_ratio']:.2f}, target >= 0.5); shutdown {d['shutdown_s']:.2f} s; "
+        f"headless ({d['speed_max_ratio']:.2f}, the median of {len(d['speed_max_pairs_steps_per_s'])} alternations; "
+        f"target >= 0.5); shutdown {d['shutdown_s']:.2f} s; "
         f"targets met: {d['meets_targets']}"
     )
     return "\n".join(lines)

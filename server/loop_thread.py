@@ -184,7 +184,8 @@ class LoopThread(threading.Thread):
         self._steal = StealClock()
         while not self._stop_event.is_set():
             start = time.perf_counter()
-            self._block0 = (time.thread_time(), self._sched.read_s(), resource.getrusage(resource.RUSAGE_THREAD))
+            # the clocks a late block's event reads; none at max speed, where no block is late
+            self._block0 = None if self._paced is False else self._clocks()
             done: list = []
             try:
                 done = self._apply_commands()
@@ -223,17 +224,21 @@ class LoopThread(threading.Thread):
         self._sched.close()
         self._steal.close()
 
+    def _clocks(self) -> tuple:
+        return time.thread_time(), self._sched.read_s(), resource.getrusage(resource.RUSAGE_THREAD)
+
     def _pace(self, start: float) -> None:
         speed = self.s.speed_factor
         if (speed is not None) != self._paced:  # real time when paced; never while it runs flat out
             self._paced = speed is not None
             self.scheduling = set_realtime(RT_PRIORITY if self._paced and self.realtime else None)
+            self._steal.delta_s()  # paced blocks count the steal from here
         now = time.perf_counter()
         self._rate.append((now, self.loop.t_s))
-        if speed is None:
+        if speed is None:  # flat out: no block is late, and the clocks' reads (/proc) are skipped
             self._anchor = None
             self._lateness.append(0.0)
-            self.hub.record_lateness((0.0,), (self._steal.delta_s(),))
+            self.hub.record_lateness((0.0,), (0.0,))
             time.sleep(0)  # let the API threads have the interpreter
             return
         if self._anchor is None:
@@ -257,6 +262,8 @@ class LoopThread(threading.Thread):
                 log.warning("the loop stalled for %.3f s; it goes on at real time from now", late)
 
     def _late_block(self, start: float, now: float, deadline: float, late: float, stolen: float) -> None:
+        if self._block0 is None:  # the first paced block after max speed
+            return
         cpu0, wait0, ru0 = self._block0
         wall = time.perf_counter() - start
         cpu = time.thread_time() - cpu0

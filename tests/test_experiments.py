@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 import pytest
 
@@ -81,3 +83,24 @@ def test_a_cycle_accumulator_that_keeps_the_latest_still_counts_every_cycle():
     assert 20 <= len(kept.values) <= 40 and kept.values == full.values[-len(kept.values) :]
     assert kept.mean_rps == pytest.approx(float(np.mean(full.values)), rel=1e-12)
     assert CycleRms(1.0, keep=5).mean_rps is None
+
+
+def test_a_cycle_accumulator_fed_in_blocks_of_any_size_scores_each_cycle_as_a_whole():
+    """Blocks inside one cycle take a shortcut (the first and last sample's cycle); blocks of
+    random sizes, most inside a cycle and some across one or more boundaries, give each
+    cycle's RMS over its own samples and every boundary's position."""
+    from core.experiments.cycles import EDGE, CycleRms
+
+    rng = np.random.default_rng(1)
+    t = np.arange(30_000) * 1e-3
+    e = rng.normal(size=t.size)
+    acc, starts, a = CycleRms(0.7), [], 0
+    while a < t.size:
+        n = int(rng.choice([1, 7, 50, 300, 2000]))
+        starts += [a + i for i in acc.add(t[a : a + n], e[a : a + n])]
+        a += n
+    idx = np.floor(t / 0.7 + EDGE).astype(int)
+    bounds = [0, *np.flatnonzero(np.diff(idx)) + 1]
+    assert starts == bounds
+    want = [float(np.sqrt(np.mean(e[i:j] ** 2))) for i, j in itertools.pairwise(bounds)]
+    assert acc.values == pytest.approx(want, rel=1e-12) and acc.count == len(want) == 42

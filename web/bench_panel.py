@@ -20,7 +20,7 @@ import httpx
 import numpy as np
 
 from server import procstat
-from server.bench import Probe, headless_steps_per_s, lateness_text, speed_max
+from server.bench import Probe, lateness_text, speed_max
 from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
 from web.inputs import QUIET_S
 
@@ -267,7 +267,6 @@ def _work(srv, page, seconds: float) -> dict:
 def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10) -> dict:
     from playwright.sync_api import sync_playwright
 
-    headless = headless_steps_per_s()
     out: dict = {"seconds": seconds}
     with serve_process(panel=True) as srv, sync_playwright() as p:
         httpx.post(f"{srv.base}/api/mode", json={"mode": "track", "controller": "nfl"})
@@ -311,14 +310,12 @@ def bench_panel(n_browsers: int = 3, seconds: float = 60.0, n_changes: int = 10)
                     out[name]["page_to_page_watcher_normal_max_ms"] = float(shown.max())
                     out["work"] = _work(srv, browsers.pages[0], seconds)
                 if name == "one_browser":
-                    out["speed_max_one_browser_steps_per_s"] = speed_max(srv.base)
+                    speed = speed_max(srv.base)
+                    out["headless_steps_per_s"] = speed["headless_steps_per_s"]
+                    out["speed_max_one_browser_steps_per_s"] = speed["speed_max_steps_per_s"]
+                    out["speed_max_one_browser_ratio"] = speed["speed_max_ratio"]
             finally:
                 browsers.close()
-    # the headless rate again, in the same minute as speed max; the better of the two is the
-    # baseline (the host's share of the CPUs changes from minute to minute)
-    headless = max(headless, headless_steps_per_s())
-    out["headless_steps_per_s"] = headless
-    out["speed_max_one_browser_ratio"] = out["speed_max_one_browser_steps_per_s"] / headless
     a, m, one = out["niced"], out["niced_animated"], out["one_browser"]
     out["targets"] = TARGETS
     out["meets_targets"] = bool(
@@ -390,6 +387,7 @@ def format_bench_panel(d: dict) -> str:
         lines.append(f"  during a {what} from the page ({w['work_s']:.1f} s): {_lat(w)}")
     lines.append(
         f"  speed max with one browser: {d['speed_max_one_browser_ratio']:.2f} of the headless loop's rate "
-        f"(target >= 0.5); targets met: {d['meets_targets']}"
+        f"({d['speed_max_one_browser_steps_per_s'] / 1e6:.2f} M against {d['headless_steps_per_s'] / 1e6:.2f} M "
+        f"steps/s, the medians of 3 alternations; target >= 0.5); targets met: {d['meets_targets']}"
     )
     return "\n".join(lines)
