@@ -30,7 +30,7 @@ from pydantic import ValidationError
 from starlette.datastructures import UploadFile as StarletteUpload
 from starlette.websockets import WebSocketDisconnect
 
-from core.errors import DataError, StribeckError
+from core.errors import DataError, ParameterError, StribeckError
 from core.experiments.informed import informed_from_diagnosis
 from core.recording.mcap_io import info as recording_info
 from core.recording.store import DIAGNOSABLE_NAME, UPLOAD_MAX_BYTES, NotFoundError, Store
@@ -40,7 +40,7 @@ from server.capture import recover_partials
 from server.diagnoses import Diagnoses, QueueFullError
 from server.frames import FRAME_SIGNALS, EnvelopeCache, frame_signals, frame_state
 from server.hub import LATENESS_RING, Hub
-from server.live import LiveSettings
+from server.live import LiveSettings, adaptation_after, adaptation_from_doc
 from server.loop_process import LoopProcess
 from server.loop_thread import CommandError, LoopThread
 from server.paramsets import ParamSets, diff
@@ -258,6 +258,12 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         why = cm.adaptation_refusal(patch.adaptation, controller)
         if why:  # the loop refuses it too (a race with another client's change: 409)
             raise HTTPException(422, why)
+        current = request.app.state.hub.state().get("params", {}).get("adaptation")
+        if patch.adaptation is not None and current is not None:
+            try:  # bounds out of order with the other bound as it is (the loop refuses it too)
+                adaptation_after(adaptation_from_doc(current), patch.adaptation)
+            except ParameterError as exc:
+                raise HTTPException(422, str(exc)) from None
         refuse_uncompensated(request, patch.controller)
         return await run(request, patch)
 

@@ -108,7 +108,9 @@ class AdaptationPatch(Strict):
     W2_max_A: W2Triple | None = Field(None, description="upper bounds of the adapted W2 [A]")
     deadband_rps: float | None = Field(None, ge=0.0, le=10.0, description="no adaptation below this |omega| [rps]")
     W2_A: W2Triple | None = Field(
-        None, description="the adapted output weights [A]: adaptation goes on from these (a saved set's)"
+        None,
+        description="the adapted output weights [A]: adaptation goes on from these (a saved set's), "
+        "clipped into the bounds",
     )
 
 

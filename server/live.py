@@ -25,7 +25,7 @@ from core.params import (
 from core.reference import make_reference
 from core.standin import make_effect
 from core.standin.scenarios import build_standin
-from server.commands import ParamsPatch, adaptation_refusal, informed_refusal
+from server.commands import AdaptationPatch, ParamsPatch, adaptation_refusal, informed_refusal
 
 
 def _default_gains() -> dict:
@@ -95,6 +95,22 @@ def _set(obj, updates: dict):
     return replace(obj, **updates) if updates else obj
 
 
+def adaptation_after(a: AdaptationSettings, pa: AdaptationPatch) -> AdaptationSettings:
+    """``a`` with the patch's values; ParameterError where they do not fit together (a lower
+    bound above its upper one, the patch's or the other's as it is)."""
+    upd = {k: getattr(pa, k) for k in ("enabled", "forgetting", "deadband_rps") if getattr(pa, k) is not None}
+    upd |= {k: tuple(getattr(pa, k)) for k in ("W2_min_A", "W2_max_A") if getattr(pa, k) is not None}
+    return replace(a, **upd)  # validates (bounds in order)
+
+
+def adaptation_from_doc(doc: dict) -> AdaptationSettings:
+    """The settings of a params document's ``adaptation`` (``params_doc``)."""
+    keys = ("enabled", "forgetting", "deadband_rps")
+    return AdaptationSettings(
+        **{k: doc[k] for k in keys}, W2_min_A=tuple(doc["W2_min_A"]), W2_max_A=tuple(doc["W2_max_A"])
+    )
+
+
 def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
     """A new LiveSettings with ``p`` merged in; raises core's ParameterError if the merged
     values are inconsistent (nothing is changed then: settings are immutable)."""
@@ -109,12 +125,9 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
     if controller != s.controller:  # the switch belongs to nfl_adaptive: on with it, off without
         a = replace(a, enabled=controller == "nfl_adaptive")
     if p.adaptation is not None:
-        pa = p.adaptation
-        upd = {k: getattr(pa, k) for k in ("enabled", "forgetting", "deadband_rps") if getattr(pa, k) is not None}
-        upd |= {k: tuple(getattr(pa, k)) for k in ("W2_min_A", "W2_max_A") if getattr(pa, k) is not None}
-        a = replace(a, **upd)  # validates (bounds in order)
-        if pa.W2_A is not None:
-            out["adapted_W2_A"] = tuple(pa.W2_A)
+        a = adaptation_after(a, p.adaptation)
+        if p.adaptation.W2_A is not None:  # into the bounds, as the loop takes them
+            out["adapted_W2_A"] = tuple(float(v) for v in np.clip(p.adaptation.W2_A, a.W2_min_A, a.W2_max_A))
     if a != s.adaptation:
         out["adaptation"] = a
     if p.gains is not None:

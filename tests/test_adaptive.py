@@ -116,6 +116,8 @@ def test_api_refuses_changes_nothing_shows_saves_and_resets(tmp_path):
             '{"adaptation": {"forgetting": 1.5}}',
             '{"adaptation": {"forgetting": NaN}}',
             '{"adaptation": {"W2_max_A": [0.1, 0.1]}}',
+            '{"adaptation": {"W2_min_A": [1, 0, 0]}}',  # above the upper bound as it is (0.2 A)
+            '{"adaptation": {"W2_min_A": [0.1, 0, 0], "W2_max_A": [0, 1, 1]}}',
             '{"adaptation": {"enabled": true}}',  # the controller is nfl
             '{"controller": "pid", "adaptation": {"enabled": true}}',
         ):
@@ -149,3 +151,6 @@ def test_api_refuses_changes_nothing_shows_saves_and_resets(tmp_path):
         # leaving nfl_adaptive switches it off
         httpx.patch(f"{base}/api/params", json={"controller": "nfl"}).raise_for_status()
         assert httpx.get(f"{base}/api/params").json()["adaptation"]["enabled"] is False
+        # weights given outside the bounds are taken into them, as the loop takes them
+        httpx.patch(f"{base}/api/params", json={"adaptation": {"W2_A": [5, 5, 5]}}).raise_for_status()
+        assert httpx.get(f"{base}/api/params").json()["adaptation"]["W2_A"] == [0.2, 5.0, 0.5]
