@@ -291,6 +291,14 @@ def create_app(cfg: ServeConfig) -> FastAPI:
     async def post_home(request: Request) -> dict:
         return await run(request, cm.HomeOp(op="home"))
 
+    @app.post(
+        "/api/lugre/presliding",
+        dependencies=auth,
+        summary="The presliding test (a 0.5 s current sine below breakaway, open loop): lugre's bristles from it",
+    )
+    async def post_presliding(request: Request) -> dict:
+        return await run(request, cm.PreslidingOp(op="presliding"))
+
     @app.post("/api/trip/ack", dependencies=auth, summary="Acknowledge the trip shown in the state (409 if none)")
     async def ack_trip(request: Request) -> dict:
         return await run(request, cm.AckTripOp(op="ack_trip"))

@@ -233,6 +233,13 @@ class HomeOp(Strict):
     op: Literal["home"]
 
 
+class PreslidingOp(Strict):
+    """The presliding test on the rig as it is (``core.experiments.presliding``); its bristles
+    go into lugre's gains."""
+
+    op: Literal["presliding"]
+
+
 class ApplyTrainingOp(Strict):
     op: Literal["apply_training"]
 
@@ -362,6 +369,7 @@ Command = Annotated[
     | ModeOp
     | StopOp
     | HomeOp
+    | PreslidingOp
     | AckTripOp
     | ApplyTrainingOp
     | LoadParamsetOp

@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 from core.control import vectors as V
 from core.errors import StribeckError
@@ -31,7 +32,9 @@ from core.experiments.cycles import CycleRms
 from core.experiments.home import home_procedure
 from core.experiments.identify import IdentificationResult, identify_procedure, planned_duration_s
 from core.experiments.informed import Informed
+from core.experiments.presliding import PreslidingResult, presliding_procedure, static_curve
 from core.experiments.train import Training, train
+from core.friction import Tustin
 from core.loop import ClosedLoop, LoopConfig
 from core.params import NOMINAL_FRICTION, NOMINAL_RIG
 from core.recording.names import LIBRARY
@@ -115,13 +118,16 @@ class LoopThread(threading.Thread):
         self.rig, self.friction = rig, friction
         self.loop = ClosedLoop(self._config("open_loop", Constant(0.0)))
         self.mode = "idle"
-        self.activity: str | None = None  # "homing"
+        self.activity: str | None = None  # "homing", "presliding"
         self.trip: dict | None = None
         self.error: str | None = None
         self.events: deque[dict] = deque(maxlen=200)
         self.commands_applied = 0
         self._ident_gen = None
         self._home_gen = None
+        self._pre_gen = None
+        self.presliding: dict | None = None
+        """the last presliding test's result (``PreslidingResult.to_json``, what it set)"""
         self._informed_ref: tuple | None = None  # (compensation, reference, the reference nfl_informed tracks)
         self._ident_t0 = 0.0
         self.identification: IdentificationResult | None = None
@@ -426,6 +432,15 @@ class LoopThread(threading.Thread):
             self._home_gen = home_procedure(self.loop, block_steps=self._block_steps())
             self._event("home")
             return None
+        if isinstance(cmd, cm.PreslidingOp):
+            self._safe_stop(None)
+            self.trip = None
+            self._pre_curve, self._pre_from = self._static_curve()
+            self.activity = "presliding"
+            c = self._pre_curve
+            self._pre_gen = presliding_procedure(self.loop, c.F_S_A, c.F_v_A_per_rps, block_steps=self._block_steps())
+            self._event("presliding_test", static_curve=self._pre_from)
+            return None
         if isinstance(cmd, cm.AckTripOp):
             if self.trip is None:
                 raise CommandError("no trip to acknowledge")
@@ -524,10 +539,10 @@ class LoopThread(threading.Thread):
 
     def _safe_stop(self, reason: str | None, detail: str | None = None) -> None:
         """Current to zero at once, mode idle; ``reason`` set = a trip."""
-        for gen in (self._ident_gen, self._home_gen):
+        for gen in (self._ident_gen, self._home_gen, self._pre_gen):
             if gen is not None:
                 gen.close()
-        self._ident_gen = self._home_gen = None
+        self._ident_gen = self._home_gen = self._pre_gen = None
         if self._train_future is not None and not self._train_future.done():
             self._train_cancel.set()
             self._train_progress = {**self._train_progress, "state": "cancelled"}
@@ -567,9 +582,40 @@ class LoopThread(threading.Thread):
                 self._home_gen = None
                 self.activity = None
                 self._event("homed" if stop.value else "home_failed")
+        if self.activity == "presliding" and self._pre_gen is not None:
+            try:
+                return next(self._pre_gen)
+            except StopIteration as stop:
+                self._pre_gen = None
+                self.activity = None
+                self._presliding_done(stop.value)
         if self.mode == "track":
             return self.loop.run(n, self.s.u_ref_A)
         return self.loop.run(n, 0.0)
+
+    def _static_curve(self) -> tuple[Tustin, str]:
+        """lugre's static curve for the presliding test: the identification's, else its gains'."""
+        if self.identification is not None:
+            return static_curve(self.identification.omega_rps, self.identification.current_A), "identification"
+        g = self.s.gains["lugre"]
+        return Tustin(F_S_A=g.F_S, F_C_A=g.F_C, omega_s_rps=g.omega_s, F_v_A_per_rps=g.F_v), "gains"
+
+    def _presliding_done(self, pre: PreslidingResult) -> None:
+        """The test's bristles, and the static curve it used, into lugre's gains (its kp and kv
+        as they are), as a PATCH of them would; on a rig without presliding, nothing changes."""
+        doc = {**pre.to_json(), "static_curve": self._pre_from, "applied": False}
+        if pre.presliding:
+            c = self._pre_curve
+            lugre = {"sigma0": pre.sigma0_A_per_rev, "sigma1": pre.sigma1_A_per_rps, "F_C": c.F_C_A, "F_S": c.F_S_A}
+            lugre |= {"omega_s": c.omega_s_rps, "F_v": c.F_v_A_per_rps}
+            try:
+                self._apply_params(cm.ParamsPatch.model_validate({"gains": {"lugre": lugre}}))
+                doc["applied"] = True
+            except (ValidationError, StribeckError) as exc:
+                doc["message"] += f"; not applied: {exc}"
+        self.presliding = doc
+        keys = ("presliding", "sigma0_A_per_rev", "sigma1_A_per_rps", "applied")
+        self._event("presliding", **{k: doc[k] for k in keys})
 
     def _drain_training_progress(self) -> None:
         p = self._train_progress
@@ -628,7 +674,7 @@ class LoopThread(threading.Thread):
             self.loop.reset_state(theta)
             self._safe_stop("non_finite", "a non-finite number in the rig or the controller")
             return
-        driving = self.mode in ("track", "identify") or self.activity == "homing"
+        driving = self.mode in ("track", "identify") or self.activity in ("homing", "presliding")
         if not driving:
             return
         dt = self.rig.dt_s
@@ -732,6 +778,7 @@ class LoopThread(threading.Thread):
             if self.loop.config.controller == "nfl_adaptive"
             else None,
             "informed": self._informed_doc(),
+            "presliding": self.presliding,
             "captures": self.capture.snapshot(),
             "writer_restarts": self.capture.writer.restarts,
             "writer_pid": self.capture.writer.process.pid if self.capture.writer.process is not None else None,

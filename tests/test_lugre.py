@@ -2,8 +2,10 @@
 observer's deflection follows the stand-in's bristles; the test recovers sigma0 where there is
 presliding and says so where there is none (the nominal Karnopp rig)."""
 
+import httpx
 import numpy as np
 import pytest
+from serverutil import running_server, wait_state
 
 from core.control import vectors as V
 from core.experiments.presliding import lugre_gains, presliding_test, static_curve
@@ -55,3 +57,33 @@ def test_static_curve_recovers_the_tustin_parameters():
     assert c.omega_s_rps == pytest.approx(f.omega_s_rps, rel=1e-2)
     assert c.F_v_A_per_rps == pytest.approx(f.F_v_A_per_rps, rel=1e-2)
     assert GAIN_SETS["exp"]["lugre"].kp == GAIN_SETS["exp"]["nfl"].kp
+
+
+def test_the_server_runs_the_presliding_test_and_sets_lugre_bristles(tmp_path):
+    """POST /api/lugre/presliding runs the test on the live rig: on the nominal rig it says
+    there is no presliding and changes nothing; on a stand-in with bristles, sigma0 and sigma1
+    go into lugre's gains (kp and kv as they were), and the rig is left idle; after an
+    identification, with the static curve fitted to its pairs."""
+    with running_server(tmp_path) as (base, _):
+        before = httpx.get(f"{base}/api/params").json()["gains"]["lugre"]
+        httpx.post(f"{base}/api/lugre/presliding").raise_for_status()
+        st = wait_state(base, lambda s: s.get("presliding") is not None and s["activity"] is None)
+        assert st["presliding"]["presliding"] is False and "no presliding" in st["presliding"]["message"]
+        assert httpx.get(f"{base}/api/params").json()["gains"]["lugre"] == before
+        rig = {"fidelity": "standin", "effects": {"dynamic_friction": {"sigma0_A_per_rev": 60.0}}}
+        httpx.patch(f"{base}/api/params", json={"rig": rig}).raise_for_status()
+        httpx.post(f"{base}/api/lugre/presliding").raise_for_status()
+        st = wait_state(base, lambda s: (s.get("presliding") or {}).get("presliding") is True and not s["activity"])
+        pre, g = st["presliding"], httpx.get(f"{base}/api/params").json()["gains"]["lugre"]
+        assert pre["applied"] and pre["static_curve"] == "gains" and st["mode"] == "idle"
+        assert g["sigma0"] == pre["sigma0_A_per_rev"] == pytest.approx(60.0, rel=0.2)
+        assert g["sigma1"] == pre["sigma1_A_per_rps"] > 0.0
+        assert (g["kp"], g["kv"]) == (before["kp"], before["kv"])
+        # after an identification, the static curve is the one fitted to its pairs
+        httpx.patch(f"{base}/api/params", json={"speed": "max"}).raise_for_status()
+        httpx.post(f"{base}/api/mode", json={"mode": "identify"}).raise_for_status()
+        wait_state(base, lambda s: (s["identification"] or {}).get("pairs") == 136 and s["mode"] == "idle", 120)
+        httpx.post(f"{base}/api/lugre/presliding").raise_for_status()
+        st = wait_state(base, lambda s: s["presliding"]["static_curve"] == "identification" and not s["activity"])
+        g = httpx.get(f"{base}/api/params").json()["gains"]["lugre"]
+        assert st["presliding"]["applied"] and g["F_S"] != before["F_S"] and 0.05 < g["F_C"] <= g["F_S"] < 0.2

@@ -1,6 +1,7 @@
 """The panel's controller choice covers nfl_adaptive and lugre: switched to nfl_adaptive live
 from the page, the rig adapts and the page shows the weights as adapted; its switch, reset
-and settings go through the same validated commands as the API."""
+and settings go through the same validated commands as the API; lugre's presliding test runs
+from its folder."""
 
 import httpx
 from pagekit import T, gain_box, open_page, until
@@ -58,5 +59,17 @@ def test_switching_to_nfl_adaptive_live_adapts_and_shows_it(browser, served):
     page.get_by_role("tab", name="Gains").click()
     page.get_by_text("sigma0 [A/rev]").first.wait_for(timeout=T)
     assert params(base)["adaptation"]["enabled"] is False
+    # its presliding test from the page: none on this Karnopp unit, bristles on one with them
+    button = page.get_by_role("button", name="Identify bristles (presliding test)")
+    button.click()
+    page.get_by_text("no presliding").first.wait_for(timeout=T)
+    rig = {"fidelity": "standin", "effects": {"dynamic_friction": {"sigma0_A_per_rev": 60.0}}}
+    httpx.patch(f"{base}/api/params", json={"rig": rig}).raise_for_status()
+    button.click()
+    page.get_by_text("set in the gains above").first.wait_for(timeout=T)
+    sigma0 = params(base)["gains"]["lugre"]["sigma0"]
+    assert 48.0 < sigma0 < 72.0
+    box = gain_box(page, "sigma0 [A/rev]")
+    until(lambda: abs(float(box.input_value()) - sigma0) < 0.1, what="the test's sigma0 shown")
     httpx.post(f"{base}/api/stop").raise_for_status()
     page.close()

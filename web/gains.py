@@ -66,6 +66,26 @@ def adapted_html(st: dict) -> str:
     )
 
 
+STATIC_CURVE_FROM = {"identification": "from the identification", "gains": "as these gains had it"}
+
+
+def presliding_html(st: dict) -> str:
+    """The last presliding test: what it found and whether it went into the gains."""
+    if st.get("activity") == "presliding":
+        return "Presliding test running..."
+    pre = st.get("presliding")
+    if not pre:
+        return "No presliding test yet."
+    text = html.escape(pre["message"])
+    if pre["presliding"]:
+        text += (
+            f"<br>sigma0 {pre['sigma0_A_per_rev']:.4g} A/rev, sigma1 {pre['sigma1_A_per_rps']:.4g} A/rps; "
+            f"static curve {STATIC_CURVE_FROM.get(pre['static_curve'], '?')}; "
+            + ("set in the gains above" if pre["applied"] else "not set")
+        )
+    return text
+
+
 class GainsTab:
     def __init__(self, ctx: Ctx, gui) -> None:
         self.ctx = ctx
@@ -87,6 +107,13 @@ class GainsTab:
                         hint=f"[{lo:g}, {hi:g}] {unit}; type a value beyond the track to grow it",
                         submit=lambda client, v, c=ctrl, g=g: ctx.patch_error(client, gains={c: {g: v}}),
                     )
+        with self.folders["lugre"]:
+            gui.add_button(
+                "Identify bristles (presliding test)",
+                hint="a 0.5 s current sine at 0.2 F_S and 20 Hz, open loop, from rest: sigma0 and sigma1 from it, "
+                "the static curve from the identification (or these gains), kp and kv kept",
+            ).on_click(lambda e: ctx.send(e.client, cm.PreslidingOp(op="presliding")))
+            self.presliding = Html(gui, presliding_html({}))
         with gui.add_folder("Adaptation (nfl_adaptive)") as self.adapt_folder:
             self.adapt_on = gui.add_checkbox("Adapt", True, hint="RLS on the output weights while tracking")
             self.adapt_on.on_update(self._on_switch)
@@ -134,6 +161,7 @@ class GainsTab:
             gui.add_button("Reset to paper-sim").on_click(lambda e: ctx.load_set(e.client, "paper-sim"))
         self._switch_shown: bool | None = None
         self._adapted_shown = ""
+        self._presliding_shown = presliding_html({})
 
     def _on_switch(self, e) -> None:
         if e.client is None:  # the sync thread showing the server's switch
@@ -170,3 +198,7 @@ class GainsTab:
         if text != self._adapted_shown:  # only what changed goes to the browsers
             self._adapted_shown = text
             self.adapted.content = text
+        text = presliding_html(st)
+        if text != self._presliding_shown:
+            self._presliding_shown = text
+            self.presliding.content = text

@@ -16,6 +16,7 @@ velocity-current pairs; :func:`lugre_gains` joins both into the compensator's ga
 from __future__ import annotations
 
 import math
+from collections.abc import Generator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -25,6 +26,7 @@ from core.friction import Tustin
 from core.loop import ClosedLoop, LoopConfig
 from core.params import GAIN_SETS, NOMINAL_FRICTION, NOMINAL_RIG
 from core.reference import Constant
+from core.trace import Trace
 
 FREQUENCY_HZ = 20.0
 """the sine's frequency [Hz], well below the bristle mode (sqrt(sigma0/J')/2pi ~ 140 Hz for 40 A/rev)"""
@@ -59,14 +61,45 @@ def presliding_test(
     F_v_A_per_rps: float = NOMINAL_FRICTION.F_v_A_per_rps,
     rig=NOMINAL_RIG,
 ) -> PreslidingResult:
-    """Run the test on ``standin`` (None: the nominal rig); ``F_S_A`` [A] and ``F_v_A_per_rps``
-    [A/rps] from the static curve."""
-    amp = AMPLITUDE_OF_FS * F_S_A
+    """Run the test on ``standin`` (None: the nominal rig), from rest at t = 0; ``F_S_A`` [A]
+    and ``F_v_A_per_rps`` [A/rps] from the static curve."""
     loop = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0), rig=rig, standin=standin))
+    gen = presliding_procedure(loop, F_S_A, F_v_A_per_rps, rest_s=0.0)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            return stop.value
+
+
+REST_S = 0.3
+"""[s] of zero current before the sine on a live rig, which may have been moving: the carriage
+stops well within it (its friction decelerates it by ~2000 rps/s)"""
+
+
+def presliding_procedure(
+    loop: ClosedLoop, F_S_A: float, F_v_A_per_rps: float, block_steps: int = 10_000, rest_s: float = REST_S
+) -> Generator[Trace, None, PreslidingResult]:
+    """The test on ``loop`` as it is (its rig, its stand-in), open loop: ``rest_s`` at zero
+    current, then the sine; yields each block's trace and returns the fit."""
+    rig = loop.config.rig
+    idle = replace(loop.config, controller="open_loop", gains=None, reference=Constant(0.0))
+    loop.configure(idle, reset_controller=True)
     dt = rig.dt_s
+    for a in range(0, round(rest_s / dt), block_steps):
+        yield loop.run(min(block_steps, round(rest_s / dt) - a), 0.0)
+    amp = AMPLITUDE_OF_FS * F_S_A
     n = round(DURATION_S / dt)
-    t = np.arange(n) * dt
-    tr = loop.run(n, amp * np.sin(2.0 * math.pi * FREQUENCY_HZ * t))
+    u = amp * np.sin(2.0 * math.pi * FREQUENCY_HZ * np.arange(n) * dt)
+    traces = []
+    for a in range(0, n, block_steps):
+        traces.append(loop.run(len(u[a : a + block_steps]), u[a : a + block_steps]))
+        yield traces[-1]
+    return _fit(Trace.concat(traces), amp, F_v_A_per_rps, rig)
+
+
+def _fit(tr: Trace, amp: float, F_v_A_per_rps: float, rig) -> PreslidingResult:
+    dt, n = rig.dt_s, len(tr)
     th = tr["theta"] - tr["theta"][0]
     moved = float(np.abs(th).max())
     if moved < MOVED_REV:
