@@ -47,6 +47,30 @@ def test_compare_json_rows_and_figures(tmp_path):
         assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_compare_payload_step_on_an_effect_with_the_simulation_gains_and_on_the_nominal_rig():
+    rows = "pid,nfl-paper,nfl_adaptive"
+    p = stribeck(
+        "compare", "--rig", "standin", "--effect", "payload:mass_factor=1", "--task", "payload-step",
+        "--gains", "sim", "--cycles", "16", "--rows", rows, "--json",
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["rig"] == "standin-payload" and doc["effects"] == {"payload": {"mass_factor": 1}}
+    assert doc["gains"] == "sim" and doc["task"] == "payload-step"
+    for r in doc["rows"]:
+        c, rec = r["rms_per_cycle_rps"], r["recovery"]
+        assert len(c) == 16 and rec["pre_rms_rps"] == pytest.approx(np.mean(c[5:10]))
+        assert abs(c[11] - c[9]) > 1e-3  # the mass doubled at cycle 10 (before it, cycle after cycle alike)
+        assert rec["recovered"] == (rec["cycles_to_recover"] is not None and rec["cycles_to_recover"] <= 5)
+    by = {r["controller"]: r for r in doc["rows"]}
+    assert doc["targets"]["adaptive_recovers"] is by["nfl_adaptive"]["recovery"]["recovered"]
+    p = stribeck("compare", "--rig", "nominal", "--cycles", "2", "--rows", "pid,nfl-paper", "--json")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["rig"] == "nominal" and doc["effects"] == {} and doc["gains"] == "exp"
+    assert doc["rows"][0]["mean_rms_rps"] > 2 * doc["rows"][1]["mean_rms_rps"]
+
+
 def test_compare_refuses_a_bad_task_and_row():
     p = stribeck("compare", "--task", "sprint", "--rows", "pid")
     assert p.returncode == 2 and p.stdout == ""
@@ -109,6 +133,29 @@ def test_informed_settings_from_a_diagnosis():
         x = th * NOMINAL_RIG.travel_m_per_rev
         u = inf.feed_forward_A(np.full_like(th, w), th)
         np.testing.assert_allclose(u, 0.004 + 0.2 * np.sin(2 * np.pi * x / 0.1 + 0.5) * level, atol=1e-12)
+
+
+def test_informed_feed_forward_of_a_direction_asymmetry_gives_each_direction_its_curve():
+    """With the direction asymmetry found, the feed-forward adds to the symmetric curve what
+    makes each direction's own (Coulomb level, viscous slope, the stronger side's Stribeck
+    hump), and the nominal fit's constant offset is no longer fed forward."""
+    doc = _diagnosis()
+    asym = {"ratio": 0.2, "direction": -1, "F_C_plus_A": 0.085, "F_C_minus_A": 0.095}
+    asym |= {"F_v_plus_A_per_rps": 0.0015, "F_v_minus_A_per_rps": 0.0025}
+    doc["found"] = ["direction_asymmetry"]
+    doc["effects"] = [{"name": "direction_asymmetry", "significant": True, "params": asym}]
+    inf = informed_from_diagnosis(doc)
+    assert set(inf.effects) == {"direction_asymmetry"} and inf.offset_A == 0.0
+    c = inf.curve
+    w = np.array([5.0, 0.2, -0.2, -5.0])
+    hump = (c.F_S_A - c.F_C_A) * np.exp(-((w / c.omega_s_rps) ** 2))
+    own = np.where(
+        w > 0,
+        asym["F_C_plus_A"] + hump + asym["F_v_plus_A_per_rps"] * w,
+        -(asym["F_C_minus_A"] + 1.2 * hump) + asym["F_v_minus_A_per_rps"] * w,  # direction -1: the stronger
+    )
+    sym = np.sign(w) * (c.F_C_A + hump) + c.F_v_A_per_rps * w
+    np.testing.assert_allclose(sym + inf.feed_forward_A(w, np.zeros_like(w)), own, atol=1e-12)
 
 
 def test_informed_feed_forward_reaches_the_nfl_command():
