@@ -126,6 +126,7 @@ class LoopThread(threading.Thread):
         self._ident_gen = None
         self._home_gen = None
         self._pre_gen = None
+        self._pre_curve: tuple[Tustin, str] | None = None  # the presliding test's static curve, and whose
         self.presliding: dict | None = None
         """the last presliding test's result (``PreslidingResult.to_json``, what it set)"""
         self._informed_ref: tuple | None = None  # (compensation, reference, the reference nfl_informed tracks)
@@ -435,11 +436,10 @@ class LoopThread(threading.Thread):
         if isinstance(cmd, cm.PreslidingOp):
             self._safe_stop(None)
             self.trip = None
-            self._pre_curve, self._pre_from = self._static_curve()
+            self._pre_curve = (c, source) = self._static_curve()
             self.activity = "presliding"
-            c = self._pre_curve
             self._pre_gen = presliding_procedure(self.loop, c.F_S_A, c.F_v_A_per_rps, block_steps=self._block_steps())
-            self._event("presliding_test", static_curve=self._pre_from)
+            self._event("presliding_test", static_curve=source)
             return None
         if isinstance(cmd, cm.AckTripOp):
             if self.trip is None:
@@ -603,9 +603,9 @@ class LoopThread(threading.Thread):
     def _presliding_done(self, pre: PreslidingResult) -> None:
         """The test's bristles, and the static curve it used, into lugre's gains (its kp and kv
         as they are), as a PATCH of them would; on a rig without presliding, nothing changes."""
-        doc = {**pre.to_json(), "static_curve": self._pre_from, "applied": False}
+        c, source = self._pre_curve
+        doc = {**pre.to_json(), "static_curve": source, "applied": False}
         if pre.presliding:
-            c = self._pre_curve
             lugre = {"sigma0": pre.sigma0_A_per_rev, "sigma1": pre.sigma1_A_per_rps, "F_C": c.F_C_A, "F_S": c.F_S_A}
             lugre |= {"omega_s": c.omega_s_rps, "F_v": c.F_v_A_per_rps}
             try:
