@@ -137,7 +137,9 @@ def cmd_compare(args) -> None:
             started.append(label)
             bar.set_postfix_str(label + (" (record a gap probe, diagnose it)" if label == "nfl_informed" else ""))
 
-        doc, results = compare(sd, args.task, args.gains, args.cycles, rows, seed=args.seed, progress=say)
+        doc, results = compare(
+            sd, args.task, args.gains, args.cycles, rows, seed=args.seed, progress=say, outer=args.outer
+        )
         bar.update(bar.total - bar.n)
     text = format_compare(doc)
     if args.out:
@@ -416,6 +418,14 @@ def cmd_serve(args) -> None:
     serve(args, panel=make_panel)
 
 
+def _two_floats(text: str) -> tuple[float, float]:
+    """``KP,KV`` -> (kp, kv); argparse turns the ValueError into a usage error."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise ValueError(text)
+    return float(parts[0]), float(parts[1])
+
+
 def _rig_options(s) -> None:
     s.add_argument("--rig", choices=("nominal", "standin"), default="nominal", help="the nominal rig or the stand-in")
     s.add_argument("--scenario", help="a scenario of core/standin/scenarios (e.g. lab-rig) or a TOML file")
@@ -470,6 +480,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gains", choices=("sim", "exp"), default="exp", help="the paper's simulation or experiment gains")
     s.add_argument("--cycles", type=int, default=20, help="cycles of the task's reference to run and score")
     s.add_argument("--rows", metavar="A,B", help="only these compensations (default: all; labels as in the JSON)")
+    s.add_argument(
+        "--outer",
+        metavar="KP,KV",
+        type=_two_floats,
+        help="the compensations' outer loop kp [1/s^2], kv [1/s] instead of the gain set's (pid and nfl-paper keep it)",
+    )
     s.add_argument("--out", metavar="DIR", help="write the figures (PNG) into DIR")
     _rig_options(s)
     s = add("table1", cmd_table1, "identify -> train -> track: the paper's Table 1 beside ours")

@@ -71,6 +71,24 @@ def test_compare_payload_step_on_an_effect_with_the_simulation_gains_and_on_the_
     assert doc["rows"][0]["mean_rms_rps"] > 2 * doc["rows"][1]["mean_rms_rps"]
 
 
+def test_a_stiff_outer_loop_lets_lugre_follow_the_low_velocity_task_where_the_nfl_limit_cycles():
+    """``--outer KP,KV`` sets the compensations' outer loop; the references keep the paper's."""
+    args = ("compare", "--rig", "standin", "--scenario", "lab-rig", "--task", "low-velocity", "--cycles", "2")
+    p = stribeck(*args, "--outer", "3e5,1100", "--rows", "nfl-paper,nfl_adaptive,lugre", "--json")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["outer_loop"] == {"kp": 3e5, "kv": 1100.0}
+    by = {r["controller"]: r for r in doc["rows"]}
+    assert by["lugre"]["gains_used"]["kp"] == 3e5 and by["lugre"]["follows"] and by["lugre"]["trip"] is None
+    assert not by["nfl_adaptive"]["follows"]  # the same loop around the network still limit-cycles
+    assert doc["targets"]["best"] == "lugre" and doc["targets"]["best_30pct_below_nfl_paper"]
+    plain = json.loads(stribeck(*args, "--rows", "nfl-paper", "--json").stdout)
+    assert plain["outer_loop"] is None and plain["rows"][0]["mean_rms_rps"] == by["nfl-paper"]["mean_rms_rps"]
+    for bad in ("1,2,3", "nan,1"):
+        p = stribeck("compare", "--outer", bad, "--rows", "pid")
+        assert p.returncode == 2 and p.stdout == "" and "outer" in p.stderr, (bad, p.stderr)
+
+
 def test_compare_refuses_a_bad_task_and_row():
     p = stribeck("compare", "--task", "sprint", "--rows", "pid")
     assert p.returncode == 2 and p.stdout == ""

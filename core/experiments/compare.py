@@ -17,7 +17,7 @@ Rows (labels of the JSON's ``controller``):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from functools import lru_cache
 
 import numpy as np
@@ -42,6 +42,8 @@ PRE_CYCLES = slice(5, 10)
 """the payload target's pre-change RMS: the mean of cycles 5-9"""
 RECOVER_CYCLES = 5
 RECOVER_WITHIN = 0.10
+REFERENCES = ("pid", "nfl-paper")
+"""the rows that keep the paper's gains whatever ``outer`` says: what the others are measured against"""
 FOLLOW_FRACTION = 0.5
 """a run whose error keeps more than this share of the reference's own RMS does not follow it
 (standing still keeps all of it); above all of it, the loop is unstable"""
@@ -121,28 +123,37 @@ def _informed(standin, seed: int):
     return informed_from_diagnosis(doc), doc
 
 
-def run_row(label: str, task: Task, standin, gain_set: str, cycles: int, seed: int) -> tuple[TrackResult, dict]:
+def run_row(
+    label: str, task: Task, standin, gain_set: str, cycles: int, seed: int, outer: tuple | None = None
+) -> tuple[TrackResult, dict]:
     """Track ``task`` with the compensation ``label``; returns the result and what the row adds
-    to the JSON (its weights, what the diagnosis found)."""
+    to the JSON (its weights, what the diagnosis found). ``outer``: (kp [1/s^2], kv [1/s]) of
+    the outer loop for every row but the references (pid, nfl-paper: the paper's as it is)."""
     from core.network.model import PAPER_WEIGHTS, weights_to_json
 
     changes = plant_changes(task, standin)
     kw = dict(gain_set=gain_set, cycles=cycles, reference=task.reference, standin=standin, changes=changes)
+
+    def gains(g):
+        return g if outer is None or label in REFERENCES else replace(g, kp=float(outer[0]), kv=float(outer[1]))
+
     if label == "nfl-trained":
         from core.experiments.train import train
 
         w = train(_identification(standin), baselines=False).lm.weights
-        return track("nfl", weights=w, **kw), {"weights": weights_to_json(w)}
+        return track("nfl", gains(_gains("nfl", gain_set)), w, **kw), {"weights": weights_to_json(w)}
     if label == "lugre":
         g, note = _lugre_gains(standin, gain_set)
+        g = gains(g)
         return track("lugre", g, **kw), {"gains_used": asdict(g), "note": note}
     if label == "nfl_informed":
         inf, doc = _informed(standin, seed)
         kw["reference"] = inf.reference(task.reference, cycles * task.period_s)
-        r = track("nfl", weights=inf.weights, J_hat_A_per_rps2=inf.J_hat_A_per_rps2, cogging_ff=inf.cogging_ff, **kw)
+        g = gains(_gains("nfl", gain_set))
+        r = track("nfl", g, inf.weights, J_hat_A_per_rps2=inf.J_hat_A_per_rps2, cogging_ff=inf.cogging_ff, **kw)
         return r, {"diagnosis_found": doc["found"], "informed": inf.to_json()}
     c = CONTROLLER_OF[label]
-    return track(c, _gains(c, gain_set), PAPER_WEIGHTS, **kw), {}
+    return track(c, gains(_gains(c, gain_set)), PAPER_WEIGHTS, **kw), {}
 
 
 def _recovery(rms: np.ndarray, at: int) -> dict | None:
@@ -187,11 +198,15 @@ def compare(
     rows=ROWS,
     seed: int = 0,
     progress=None,
+    outer: tuple | None = None,
 ) -> tuple[dict, dict[str, TrackResult]]:
     """Run every row of ``rows`` that this project has on ``standin`` (None: the nominal rig);
     returns the JSON document and the results by label (for the figures). ``progress(label)``
-    is told before each row."""
+    is told before each row. ``outer``: (kp [1/s^2], kv [1/s]) for the compensations' outer
+    loop (not the references')."""
     check(task, gain_set, rows)
+    if outer is not None and not (len(outer) == 2 and all(math.isfinite(v) and v >= 0 for v in outer)):
+        raise ParameterError(f"the outer loop needs two finite gains >= 0 (kp [1/s^2], kv [1/s]), got {outer!r}")
     t = make_task(task, cycles)
     if t.payload_step_cycle is not None and standin is None:
         from core.standin import Standin
@@ -205,7 +220,7 @@ def compare(
             left.append({"controller": label, "reason": why})
             continue
         say(label)
-        r, extra = run_row(label, t, standin, gain_set, cycles, seed)
+        r, extra = run_row(label, t, standin, gain_set, cycles, seed, outer)
         results[label] = r
         trip = trip_of(r)
         ref_rms = float(np.sqrt(np.mean(r.trace["omega_ref"] ** 2)))
@@ -228,6 +243,7 @@ def compare(
         "effects": {} if standin is None else {e.name: e.params() for e in standin.effects},
         "task": task,
         "gains": gain_set,
+        "outer_loop": None if outer is None else {"kp": float(outer[0]), "kv": float(outer[1])},
         "cycles": cycles,
         "period_s": t.period_s,
         "seed": seed,
@@ -308,9 +324,12 @@ def figures(folder, doc: dict, results: dict[str, TrackResult]) -> list:
     plt = _plt()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    stem = f"compare_{doc['rig']}_{doc['task']}_{doc['gains']}"
+    o = doc.get("outer_loop")
+    stem = f"compare_{doc['rig']}_{doc['task']}_{doc['gains']}" + ("_outer" if o else "")
     T, n = doc["period_s"], doc["cycles"]
-    title = f"{doc['rig']}, task {doc['task']}, {doc['gains']} gains"
+    title = f"{doc['rig']}, task {doc['task']}, {doc['gains']} gains" + (
+        f"; compensations' kp {o['kp']:g}, kv {o['kv']:g}" if o else ""
+    )
     fig, ax = plt.subplots(figsize=(9, 4))
     for label, r in results.items():
         tr = r.trace.window((n - 1) * T, n * T)
@@ -325,7 +344,10 @@ def figures(folder, doc: dict, results: dict[str, TrackResult]) -> list:
     ax2.set_ylabel("omega_ref [rps] (dashed)")
     ax.set_xlabel(f"t in cycle {n - 1} [s]")
     ax.set_ylabel("error omega_ref - omega [rps]")
-    ax.set_title(f"error over one cycle: {title}" + (" (PID clipped)" if "pid" in results and others else ""))
+    ax.set_title(
+        f"error over one cycle: {title}" + (" (PID clipped)" if "pid" in results and others else ""),
+        fontsize=9 if o else None,
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
@@ -343,7 +365,7 @@ def figures(folder, doc: dict, results: dict[str, TrackResult]) -> list:
     ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set_xlabel("cycle")
     ax.set_ylabel("RMS error [rps]")
-    ax.set_title(f"RMS per cycle: {title}")
+    ax.set_title(f"RMS per cycle: {title}", fontsize=9 if o else None)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     fig.tight_layout()
