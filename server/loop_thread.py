@@ -124,8 +124,7 @@ class LoopThread(threading.Thread):
         self.events: deque[dict] = deque(maxlen=200)
         self.commands_applied = 0
         self._ident_gen = None
-        self._home_gen = None
-        self._pre_gen = None
+        self._activity_run: tuple | None = None  # (the activity's generator, what to do with its result)
         self._pre_curve: tuple[Tustin, str] | None = None  # the presliding test's static curve, and whose
         self.presliding: dict | None = None
         """the last presliding test's result (``PreslidingResult.to_json``, what it set)"""
@@ -427,18 +426,13 @@ class LoopThread(threading.Thread):
             self._event("stop")
             return None
         if isinstance(cmd, cm.HomeOp):
-            self._safe_stop(None)
-            self.trip = None
-            self.activity = "homing"
-            self._home_gen = home_procedure(self.loop, block_steps=self._block_steps())
+            self._start_activity("homing", home_procedure(self.loop, block_steps=self._block_steps()), self._homed)
             self._event("home")
             return None
         if isinstance(cmd, cm.PreslidingOp):
-            self._safe_stop(None)
-            self.trip = None
             self._pre_curve = (c, source) = self._static_curve()
-            self.activity = "presliding"
-            self._pre_gen = presliding_procedure(self.loop, c.F_S_A, c.F_v_A_per_rps, block_steps=self._block_steps())
+            gen = presliding_procedure(self.loop, c.F_S_A, c.F_v_A_per_rps, block_steps=self._block_steps())
+            self._start_activity("presliding", gen, self._presliding_done)
             self._event("presliding_test", static_curve=source)
             return None
         if isinstance(cmd, cm.AckTripOp):
@@ -539,10 +533,10 @@ class LoopThread(threading.Thread):
 
     def _safe_stop(self, reason: str | None, detail: str | None = None) -> None:
         """Current to zero at once, mode idle; ``reason`` set = a trip."""
-        for gen in (self._ident_gen, self._home_gen, self._pre_gen):
+        for gen in (self._ident_gen, self._activity_run and self._activity_run[0]):
             if gen is not None:
                 gen.close()
-        self._ident_gen = self._home_gen = self._pre_gen = None
+        self._ident_gen = self._activity_run = None
         if self._train_future is not None and not self._train_future.done():
             self._train_cancel.set()
             self._train_progress = {**self._train_progress, "state": "cancelled"}
@@ -575,23 +569,27 @@ class LoopThread(threading.Thread):
             self._drain_training_progress()
             if self._train_future.done():
                 self._finish_training()
-        if self.activity == "homing" and self._home_gen is not None:
+        if self._activity_run is not None:
+            gen, done = self._activity_run
             try:
-                return next(self._home_gen)
+                return next(gen)
             except StopIteration as stop:
-                self._home_gen = None
-                self.activity = None
-                self._event("homed" if stop.value else "home_failed")
-        if self.activity == "presliding" and self._pre_gen is not None:
-            try:
-                return next(self._pre_gen)
-            except StopIteration as stop:
-                self._pre_gen = None
-                self.activity = None
-                self._presliding_done(stop.value)
+                self._activity_run = self.activity = None
+                done(stop.value)
         if self.mode == "track":
             return self.loop.run(n, self.s.u_ref_A)
         return self.loop.run(n, 0.0)
+
+    def _start_activity(self, name: str, gen, done) -> None:
+        """Stop what runs and drive the rig with ``gen`` (a generator not yet started: its body
+        runs from the next block, one trace a block) until it returns; ``done(result)`` then."""
+        self._safe_stop(None)
+        self.trip = None
+        self.activity = name
+        self._activity_run = (gen, done)
+
+    def _homed(self, ok: bool) -> None:
+        self._event("homed" if ok else "home_failed")
 
     def _static_curve(self) -> tuple[Tustin, str]:
         """lugre's static curve for the presliding test: the identification's, else its gains'."""
@@ -674,7 +672,7 @@ class LoopThread(threading.Thread):
             self.loop.reset_state(theta)
             self._safe_stop("non_finite", "a non-finite number in the rig or the controller")
             return
-        driving = self.mode in ("track", "identify") or self.activity in ("homing", "presliding")
+        driving = self.mode in ("track", "identify") or self.activity is not None
         if not driving:
             return
         dt = self.rig.dt_s
