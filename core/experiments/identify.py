@@ -88,7 +88,9 @@ def _collect(gen: Generator[Trace, None, object]) -> Generator[Trace, None, list
     return out
 
 
-def _run(loop: ClosedLoop, n: int, block: int, u_A: float = 0.0) -> Generator[Trace, None, list[Trace]]:
+def run_blocks(loop: ClosedLoop, n: int, block: int, u_A: float = 0.0) -> Generator[Trace, None, list[Trace]]:
+    """``n`` steps of ``loop`` as configured (``u_A`` [A]: its open-loop current reference),
+    ``block`` at a time; yields each block's trace and returns them all."""
     out = []
     while n > 0:
         tr = loop.run(min(block, n), u_A)
@@ -125,7 +127,7 @@ def identify_procedure(
             v = float(direction * speed)
             loop.configure(replace(base, reference=Constant(v)))
             n = hold_steps(speed, plan, dt)
-            traces = yield from _run(loop, n, block_steps)
+            traces = yield from run_blocks(loop, n, block_steps)
             tr = Trace.concat(traces)
             settled = slice(int(plan.settle_fraction * n), n)
             w_ref.append(v)
@@ -138,7 +140,7 @@ def identify_procedure(
     breakaway = []
     for direction in (1.0, -1.0):
         loop.configure(replace(base, controller="open_loop", gains=None), reset_controller=True)
-        for tr in (yield from _run(loop, round(plan.rest_s / dt), block_steps)):
+        for tr in (yield from run_blocks(loop, round(plan.rest_s / dt), block_steps)):
             max_x = max(max_x, float(np.abs(tr["x"]).max()))
         u0, found = 0.0, None
         for _ in range(round(plan.ramp_max_s / dt / ramp_block)):
@@ -151,7 +153,7 @@ def identify_procedure(
                 found = abs(float(tr["u"][moving[0]]))  # the command that broke it loose
                 break
         breakaway.append(direction * (found if found is not None else np.nan))
-        for tr in (yield from _run(loop, round(plan.rest_s / dt), block_steps)):
+        for tr in (yield from run_blocks(loop, round(plan.rest_s / dt), block_steps)):
             max_x = max(max_x, float(np.abs(tr["x"]).max()))
     return IdentificationResult(
         omega_rps=np.array(w_meas),
@@ -164,11 +166,15 @@ def identify_procedure(
     )
 
 
-def identify(loop: ClosedLoop | None = None, plan: IdentifyPlan = IDENTIFY_PLAN) -> IdentificationResult:
-    """Run the whole identification headless."""
-    gen = identify_procedure(loop, plan, block_steps=50_000)
+def finish(gen: Generator):
+    """Run a procedure (a generator of block traces) to its end headless: what it returns."""
     try:
         while True:
             next(gen)
     except StopIteration as stop:
         return stop.value
+
+
+def identify(loop: ClosedLoop | None = None, plan: IdentifyPlan = IDENTIFY_PLAN) -> IdentificationResult:
+    """Run the whole identification headless."""
+    return finish(identify_procedure(loop, plan, block_steps=50_000))

@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from core.control import LuGreGains
+from core.experiments.identify import finish, run_blocks
 from core.friction import Tustin
 from core.loop import ClosedLoop, LoopConfig
 from core.params import GAIN_SETS, NOMINAL_FRICTION, NOMINAL_RIG
@@ -64,12 +65,7 @@ def presliding_test(
     """Run the test on ``standin`` (None: the nominal rig), from rest at t = 0; ``F_S_A`` [A]
     and ``F_v_A_per_rps`` [A/rps] from the static curve."""
     loop = ClosedLoop(LoopConfig(controller="open_loop", reference=Constant(0.0), rig=rig, standin=standin))
-    gen = presliding_procedure(loop, F_S_A, F_v_A_per_rps, rest_s=0.0)
-    while True:
-        try:
-            next(gen)
-        except StopIteration as stop:
-            return stop.value
+    return finish(presliding_procedure(loop, F_S_A, F_v_A_per_rps, rest_s=0.0))
 
 
 REST_S = 0.3
@@ -86,8 +82,7 @@ def presliding_procedure(
     idle = replace(loop.config, controller="open_loop", gains=None, reference=Constant(0.0))
     loop.configure(idle, reset_controller=True)
     dt = rig.dt_s
-    for a in range(0, round(rest_s / dt), block_steps):
-        yield loop.run(min(block_steps, round(rest_s / dt) - a), 0.0)
+    yield from run_blocks(loop, round(rest_s / dt), block_steps)
     amp = AMPLITUDE_OF_FS * F_S_A
     n = round(DURATION_S / dt)
     u = amp * np.sin(2.0 * math.pi * FREQUENCY_HZ * np.arange(n) * dt)

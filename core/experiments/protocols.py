@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from core.experiments.identify import identify_procedure
+from core.experiments.identify import identify_procedure, run_blocks
 from core.loop import ClosedLoop, LoopConfig
 from core.names import PROTOCOLS
 from core.network.model import PAPER_WEIGHTS
@@ -195,18 +195,11 @@ def run_protocol(protocol: str, standin=None, block_steps: int = 20_000) -> Iter
         yield from identify_procedure(loop, block_steps=block_steps)
         return
     if protocol == "gap-probe-slow":
-        yield from _run(loop, round(GAP_PROBE.duration_s / dt), block_steps)
+        yield from run_blocks(loop, round(GAP_PROBE.duration_s / dt), block_steps)
         end_rps = float(GAP_PROBE.velocity(np.array([GAP_PROBE.duration_s]))[0][0])
         slow = SLOW_HOLDS.reference(end_rps, dt)
         loop.configure(replace(loop.config, controller="pi", gains=IDENTIFY_PI_GAINS, reference=slow))
         loop.restart_reference()
-        yield from _run(loop, round(SLOW_HOLDS.duration_s / dt), block_steps)
+        yield from run_blocks(loop, round(SLOW_HOLDS.duration_s / dt), block_steps)
         return
-    yield from _run(loop, protocol_steps(protocol, dt), block_steps)
-
-
-def _run(loop: ClosedLoop, n: int, block_steps: int) -> Iterator[Trace]:
-    while n > 0:
-        m = min(block_steps, n)
-        yield loop.run(m)
-        n -= m
+    yield from run_blocks(loop, protocol_steps(protocol, dt), block_steps)
