@@ -42,11 +42,12 @@ class CycleRms:
             return []
         t_ref_s = np.asarray(t_ref_s)
         e2 = np.asarray(error_rps, float) ** 2
-        if self._index is not None and self._index == self._cycle_of(t_ref_s[0]) == self._cycle_of(t_ref_s[-1]):
+        first, last = self._cycle_of(t_ref_s[[0, -1]])
+        if self._index is not None and self._index == first == last:
             self._sum += float(e2.sum())  # the cycle is monotone in t: all of them in the open cycle
             self._n += len(e2)
             return []
-        idx = np.floor(t_ref_s / self.period_s + EDGE).astype(np.int64)
+        idx = self._cycle_of(t_ref_s)
         prev = -1 if self._index is None else self._index
         starts = [int(i) for i in np.flatnonzero(np.diff(np.concatenate([[prev], idx])) != 0)]
         bounds = [*starts, len(idx)] if starts and starts[0] == 0 else [0, *starts, len(idx)]
@@ -62,8 +63,9 @@ class CycleRms:
             self._n += b - a
         return starts
 
-    def _cycle_of(self, t_ref_s: float) -> int:
-        return int(np.floor(t_ref_s / self.period_s + EDGE))
+    def _cycle_of(self, t_ref_s: np.ndarray) -> np.ndarray:
+        """The cycle index of each time [s]."""
+        return np.floor(t_ref_s / self.period_s + EDGE).astype(np.int64)
 
     def _close(self) -> None:
         if self._n:
