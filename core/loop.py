@@ -38,6 +38,7 @@ from core.reference import PAPER_REFERENCE, SINE_RESYNC_STEPS, kernel_table, ref
 from core.rig import P_DT, plant_vector, rig_step
 from core.step import cogging_feed_forward, controller_step, friction_estimate, registers
 from core.trace import Trace
+from core.trips import G_CODE, G_K, G_RUN, G_SAT, G_VALUE, N_GUARD, guard_limits, guard_sample
 
 # controller parameter vector
 C_KP, C_KI, C_KD, C_N, C_KV, C_JHAT, C_IMAX = range(7)
@@ -52,7 +53,7 @@ NFL_ADAPTIVE, LUGRE = KIND["nfl_adaptive"], KIND["lugre"]
 
 
 @njit(cache=True, nogil=True)
-def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0, rth0, u_ref, out):
+def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0, rth0, u_ref, out, guard):
     """Step ``out.shape[1]`` samples from step number ``k0`` (time k0*dt [s]).
 
     The reference runs on its own clock: at step k it reads time (k - rk0)*dt [s] and its
@@ -64,8 +65,18 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0,
 
     The reference (``rkind``, ``rp``, table ``rtab``, phasor state ``rs``) is evaluated by
     :func:`core.reference.reference_step`.
+
+    ``guard`` (:mod:`core.trips`, float64[N_GUARD]) checks each sample when on: at the first
+    that crosses a limit the command is zero from that sample on (the rig still steps: the
+    carriage coasts), and the trip's code, step and value stay in ``guard`` until its owner
+    clears them.
     """
     plant, fp, cp, W1, W2, rp = registers(plant, fp, cp, W1, W2, rp)
+    gl = guard_limits(guard)
+    g_on = gl[0]
+    follow_on = gl[2] and ckind != OPEN_LOOP
+    run, sat, code = int(guard[G_RUN]), int(guard[G_SAT]), int(guard[G_CODE])
+    k_trip, value = guard[G_K], guard[G_VALUE]
     dt = plant[P_DT]
     theta, omega, omega_prev = x[0], x[1], x[2]
     integ, filt = cs[0], cs[1]
@@ -81,6 +92,15 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0,
         u, integ, filt = controller_step(
             ckind, cp, cs, w_ref - omega, th_ref - theta, dw_ref, fh, integ, filt, u_ref[k], dt
         )
+        if g_on:
+            if code == 0:
+                code, value, run, sat = guard_sample(
+                    gl, follow_on, run, sat, theta, omega, theta, u, fh, w_ref - omega, dt
+                )
+                if code != 0:
+                    k_trip = k0 + k
+            if code != 0:
+                u = 0.0
         theta_n, omega_n, fr = rig_step(theta, omega, u, fp, plant)
         out[0, k] = theta
         out[1, k] = omega
@@ -94,6 +114,8 @@ def run_block(k0, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0,
     x[0], x[1], x[2] = theta, omega, omega_prev
     cs[0], cs[1] = integ, filt
     rs[0], rs[1], rs[2] = ph_s, ph_c, started
+    if g_on:
+        guard[G_RUN], guard[G_SAT], guard[G_CODE], guard[G_K], guard[G_VALUE] = run, sat, code, k_trip, value
 
 
 _GAIN_TYPES = {"pi": PIGains, "pid": PIDGains, "nfl": NFLGains, "nfl_adaptive": NFLAdaptiveGains, "lugre": LuGreGains}
@@ -180,8 +202,11 @@ class ClosedLoop:
         """steps taken; simulated time is k * dt [s]"""
         self.ref_k0 = 0
         """step at which the reference's clock reads 0"""
-        self.ref_theta0_rev = theta0_rev
+        self.ref_theta0_rev = float(theta0_rev)
         """angle added to the reference's theta_d [rev]"""
+        self.guard = np.zeros(N_GUARD)
+        """the protective trips' limits and state (:mod:`core.trips`), checked at each sample;
+        all zeros: off"""
         self.configure(config)
 
     def restart_reference(self) -> None:
@@ -259,6 +284,16 @@ class ClosedLoop:
             self._xs, self._buf = self.config.standin.initial_state(theta_rev)
 
     @property
+    def x_m(self) -> float:
+        """The carriage's position now [m] (the stand-in's own carriage where it has one)."""
+        theta = self.x[0]
+        if self._sd is not None:
+            from core.standin import kernel as K
+
+            theta = self._xs[K.X_THETA_C] if self._sd[2] & K.F_TWO_MASS else self._xs[K.X_THETA_M]
+        return float(theta) * self.config.rig.travel_m_per_rev
+
+    @property
     def t_s(self) -> float:
         return self.k * self.config.rig.dt_s
 
@@ -270,8 +305,8 @@ class ClosedLoop:
         """
         if isinstance(u_ref_A, (int, float)):  # the live loop's case: np.broadcast_to cost more than the step
             u_ref = np.full(n_steps, float(u_ref_A))
-        else:
-            u_ref = np.ascontiguousarray(np.broadcast_to(np.asarray(u_ref_A, dtype=float), (n_steps,)))
+        else:  # a copy: a read-only view is another numba signature, compiled in the middle of a run
+            u_ref = np.array(np.broadcast_to(np.asarray(u_ref_A, dtype=float), (n_steps,)))
         if self._sd is not None:
             return self._run_standin(n_steps, u_ref, kernel)
         out = np.empty((7, n_steps))
@@ -293,6 +328,7 @@ class ClosedLoop:
             self.ref_theta0_rev,
             u_ref,
             out,
+            self.guard,
         )
         t = (self.k + np.arange(n_steps)) * self.config.rig.dt_s
         self.k += n_steps
@@ -329,7 +365,7 @@ class ClosedLoop:
         out = np.empty((K.N_OUT, n_steps))
         kernel(
             self.k, xs, self._buf, plant, fp, flags, ep, self._kind, self._cp, self._W1, self._W2,
-            self._rkind, self._rp, self._rtab, self._rs, self.ref_k0, self.ref_theta0_rev, u_ref, out,
+            self._rkind, self._rp, self._rtab, self._rs, self.ref_k0, self.ref_theta0_rev, u_ref, out, self.guard,
         )  # fmt: skip
         self.cs[:] = xs[K.X_INTEG :]
         # what the rest of the project reads as "the state": what the sensors say

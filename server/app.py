@@ -175,6 +175,8 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         app.state.diagnoses = Diagnoses()
         if cfg.panel_port is not None and cfg.panel is not None:
             app.state.panel = cfg.panel(lt, hub, cfg, app.state.diagnoses)
+        with contextlib.suppress(CommandError, TimeoutError):  # the lateness from here on, not the start's
+            await asyncio.wait_for(asyncio.wrap_future(lt.submit(cm.ServingOp(), "server")), 10.0)
         procstat.freeze_heap()  # the server's own full collections would delay frames and pages
         trimmer = asyncio.create_task(_trim_heap_every(TRIM_EVERY_S))
         try:
@@ -265,6 +267,10 @@ def create_app(cfg: ServeConfig) -> FastAPI:
             except ParameterError as exc:
                 raise HTTPException(422, str(exc)) from None
         refuse_uncompensated(request, patch.controller)
+        mask = request.app.state.hub.state().get("params", {}).get("network", {}).get("mask")
+        why = cm.pruned_refusal(patch.network, mask) if mask is not None else None
+        if why:  # the loop refuses it too (a race with another client's mask change: 409)
+            raise HTTPException(422, why)
         return await run(request, patch)
 
     @app.post(
@@ -478,7 +484,12 @@ def create_app(cfg: ServeConfig) -> FastAPI:
         except (StribeckError, ValidationError) as exc:
             raise HTTPException(422, f"no compensation from diagnosis {job_id}: {exc}") from None
         applied = await run(request, give)
-        tracked = await run(request, track)
+        try:
+            tracked = await run(request, track)
+        except HTTPException as exc:  # an unsafe start, say: the compensation is in, the Track is not
+            if exc.status_code != 409:
+                raise
+            raise HTTPException(409, f"nfl_informed has the compensation; not tracking: {exc.detail}") from None
         return {"informed": informed.to_json(), "set": applied, "track": tracked}
 
     @app.delete(

@@ -126,6 +126,32 @@ def adaptation_refusal(adaptation: AdaptationPatch | None, controller: str | Non
     return None
 
 
+class ServingOp(Strict):
+    """From the server itself once it serves, never from a client (no union below holds it): the
+    loop's lateness window starts afresh, without the start-up's blocks."""
+
+    op: Literal["serving"] = "serving"
+
+
+def pruned_refusal(network: NetworkPatch | None, mask_now) -> str | None:
+    """Why ``network`` (a patch of the weights whose mask is ``mask_now``, 3x2 of 0/1) is refused,
+    or None: an element edit of a W1 weight that is pruned after the patch would be masked to 0
+    and change nothing."""
+    if network is None or not network.items:
+        return None
+    mask = [[int(v) for v in row] for row in (network.mask if network.mask is not None else mask_now)]
+    for it in network.items:
+        if it.which == "mask":
+            mask[it.row][it.col] = int(it.value)
+    for it in network.items:
+        if it.which == "W1" and not mask[it.row][it.col]:
+            return (
+                f"W1[{it.row}][{it.col}] is pruned (mask[{it.row}][{it.col}] = 0): a value there changes nothing; "
+                f"set mask[{it.row}][{it.col}] to 1 first (or in the same patch)"
+            )
+    return None
+
+
 def informed_refusal(controller: str | None, has_compensation: bool) -> str | None:
     """Why choosing ``controller`` is refused while nfl_informed has no compensation, or None."""
     if controller == "nfl_informed" and not has_compensation:

@@ -25,7 +25,7 @@ from core.params import (
 from core.reference import make_reference
 from core.standin import make_effect
 from core.standin.scenarios import build_standin
-from server.commands import AdaptationPatch, ParamsPatch, adaptation_refusal, informed_refusal
+from server.commands import AdaptationPatch, ParamsPatch, adaptation_refusal, informed_refusal, pruned_refusal
 
 
 def _default_gains() -> dict:
@@ -140,6 +140,9 @@ def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
     if p.network is not None:
         w = s.weights
         n = p.network
+        why = pruned_refusal(n, w.mask)
+        if why:
+            raise ParameterError(why)
         arrays = {
             "W1": np.array(n.W1 if n.W1 is not None else w.W1, dtype=float),
             "W2": np.array(n.W2 if n.W2 is not None else w.W2, dtype=float),

@@ -40,7 +40,23 @@ from core.params import NOMINAL_FRICTION, NOMINAL_RIG
 from core.recording.names import LIBRARY
 from core.reference import PAPER_REFERENCE, Constant
 from core.trace import Trace
-from core.trips import scan_block
+from core.trips import (
+    G_CODE,
+    G_K,
+    G_ON,
+    G_RUN,
+    G_VALUE,
+    TRACK_START_MARGIN_M,
+    TRIP_END_STOP,
+    TRIP_FOLLOWING,
+    TRIP_NON_FINITE,
+    TRIP_NONE,
+    TRIP_OVERSPEED,
+    TRIP_REASONS,
+    TRIP_TRAVEL,
+    track_start_zone_m,
+)
+from core.warmup import warm_up
 from server import commands as cm
 from server.capture import CaptureEngine
 from server.hub import Hub
@@ -139,8 +155,10 @@ class LoopThread(threading.Thread):
         self._cycles: CycleRms | None = None
         self._history_key: tuple | None = None
         self._history: list[float] = []
-        self._runs = {"follow": 0, "sat": 0}
         self._lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)
+        self._armed_for: tuple | None = None  # (mode, activity, limits) the guard was armed for
+        self._warm = threading.Event()  # set by the warm-up thread once every kernel is compiled
+        self._lateness_restart = False  # the server serves now: the window starts afresh
         self._prev_late = 0.0  # the last block's lateness [s]
         self._rate: deque[tuple[float, float]] = deque(maxlen=400)  # (wall [s], sim [s])
         self._anchor: tuple[float, float] | None = None
@@ -183,6 +201,7 @@ class LoopThread(threading.Thread):
     # --- the loop ------------------------------------------------------------------------
     def run(self) -> None:
         name_thread("stribeck-loop")
+        threading.Thread(target=self._warm_up, name="stribeck-warm", daemon=True).start()
         freeze_heap()
         frozen = False
         cpu0 = time.thread_time()
@@ -215,6 +234,8 @@ class LoopThread(threading.Thread):
             if done or self._mode_to is not None or now - self._snap_wall >= SNAPSHOT_EVERY_S:
                 self._snap = self._snapshot(tr)
                 self._snap_wall = now
+            if self._mode_to is not None:  # the real-time factor of the new mode, not a mix with
+                self._rate.clear()  # the last (identify's ramp steps 10 samples a block, idle 10 000)
             self._mode_to = None
             self.hub.publish(tr, self._snap)
             # answered after the publish, so a caller then sees the change in the state
@@ -230,6 +251,31 @@ class LoopThread(threading.Thread):
         self._sched.close()
         self._steal.close()
 
+    def _warm_up(self) -> None:
+        """The warm-up thread: every kernel the loop may call, compiled now rather than in the
+        middle of a run (:mod:`core.warmup`); the loop steps meanwhile."""
+        name_thread("stribeck-warm")
+        set_realtime(None)  # never above the loop, whose class it was started with
+        try:
+            warm_up()
+        except Exception:  # the loop compiles what it needs itself then
+            log.exception("the kernels' warm-up failed")
+        finally:
+            self._warm.set()
+
+    def _keep_lateness(self, late_s: float) -> None:
+        """One block's lateness [s] into the window of the state's percentiles, once start-up is
+        over: not while the warm-up compiles (it holds the interpreter lock in turns with the
+        loop), and the window starts afresh when the server serves (its own start shares the
+        CPUs)."""
+        if not self._warm.is_set():
+            return
+        if self._lateness_restart:
+            self._lateness.clear()
+            self._lat_stats = {}
+            self._lateness_restart = False
+        self._lateness.append(late_s)
+
     def _clocks(self) -> tuple:
         return time.thread_time(), self._sched.read_s(), resource.getrusage(resource.RUSAGE_THREAD)
 
@@ -243,7 +289,7 @@ class LoopThread(threading.Thread):
         self._rate.append((now, self.loop.t_s))
         if speed is None:  # flat out: no block is late, and the clocks' reads (/proc) are skipped
             self._anchor = None
-            self._lateness.append(0.0)
+            self._keep_lateness(0.0)
             self.hub.record_lateness((0.0,), (0.0,))
             time.sleep(0)  # let the API threads have the interpreter
             return
@@ -259,7 +305,7 @@ class LoopThread(threading.Thread):
         if late - self._prev_late > LATE_BLOCK_S and late <= STALL_S and self.blocks > 1:
             self._late_block(start, now, deadline, late, stolen)
         self._prev_late = max(0.0, late)
-        self._lateness.append(max(0.0, late))
+        self._keep_lateness(max(0.0, late))
         self.hub.record_lateness((max(0.0, late),), (stolen,))
         if late > STALL_S:  # fell far behind (stopped, swapped out): a new time base, no sprint
             self._anchor = None
@@ -435,6 +481,9 @@ class LoopThread(threading.Thread):
             self._start_activity("presliding", gen, self._presliding_done)
             self._event("presliding_test", static_curve=source)
             return None
+        if isinstance(cmd, cm.ServingOp):
+            self._lateness_restart = True
+            return None
         if isinstance(cmd, cm.AckTripOp):
             if self.trip is None:
                 raise CommandError("no trip to acknowledge")
@@ -480,6 +529,7 @@ class LoopThread(threading.Thread):
         self.s = new
         if new.speed != old.speed:
             self._anchor = None
+            self._rate.clear()  # the real-time factor of the new speed, not a mix of both
         if new.rig_doc != old.rig_doc:  # the plant changes under the running controller
             self.loop.configure(replace(self.loop.config, standin=new.standin))
             self._event("rig", rig=new.rig_doc)
@@ -494,13 +544,25 @@ class LoopThread(threading.Thread):
         a, b = flatten(settings_doc(old)), flatten(settings_doc(new))
         changes = [{"name": k, "old": a.get(k), "new": v} for k, v in b.items() if a.get(k) != v]
         self._event("params", changed=changed, changes=changes, who=self._source)
-        return {"changed": changed}
+        out = {"changed": changed}
+        if patch.u_ref_A is not None and not (
+            self.mode == "track" and self.activity is None and new.controller == "open_loop"
+        ):
+            out["note"] = (
+                f"u_ref_A applies in Track with the open_loop controller (now: {self.activity or self.mode}, "
+                f"controller {new.controller}); it is kept until then"
+            )
+        return out
 
     def _set_mode(self, req: cm.ModeRequest) -> dict:
         if req.mode == "train" and self.identification is None:
             raise CommandError("no identification data: run identify first")
+        new = self.s
         if req.controller is not None or req.reference is not None:
-            self.s = apply_patch(self.s, cm.ParamsPatch(controller=req.controller, reference=req.reference))
+            new = apply_patch(self.s, cm.ParamsPatch(controller=req.controller, reference=req.reference))
+        if req.mode == "track":
+            self._refuse_unsafe_start(new)
+        self.s = new
         self._safe_stop(None)
         self.trip = None
         self.error = None
@@ -519,6 +581,20 @@ class LoopThread(threading.Thread):
         self._event("mode", mode=req.mode, controller=self.s.controller)
         return {"mode": req.mode}
 
+    def _refuse_unsafe_start(self, s: LiveSettings) -> None:
+        """CommandError where Track, starting ``s``'s reference from here, would run the carriage
+        past the soft travel limit (the reference moves it from wherever Track starts)."""
+        zone = track_start_zone_m(s.reference, s.limits.travel_limit_m, self.rig.travel_m_per_rev)
+        x = self.loop.x_m
+        if zone is None or zone[0] <= x <= zone[1]:
+            return
+        lo, hi = zone
+        raise CommandError(
+            f"Track refused: the carriage is at x = {x:+.3f} m, outside the safe start zone "
+            f"[{lo:+.3f}, {hi:+.3f}] m for this reference (its excursion from the start, kept "
+            f"{TRACK_START_MARGIN_M} m inside the soft travel limit of {s.limits.travel_limit_m} m): Home first"
+        )
+
     def _start_training(self) -> None:
         self._train_cancel = cancel = threading.Event()
         self._train_epochs = epochs = queue.SimpleQueue()
@@ -531,8 +607,8 @@ class LoopThread(threading.Thread):
 
         self._train_future = self._workers.submit(train, self.identification, baselines=False, on_epoch=on_epoch)
 
-    def _safe_stop(self, reason: str | None, detail: str | None = None) -> None:
-        """Current to zero at once, mode idle; ``reason`` set = a trip."""
+    def _safe_stop(self, reason: str | None, detail: str | None = None, at_s: float | None = None) -> None:
+        """Current to zero at once, mode idle; ``reason`` set = a trip, at ``at_s`` [s] (None: now)."""
         for gen in (self._ident_gen, self._activity_run and self._activity_run[0]):
             if gen is not None:
                 gen.close()
@@ -546,15 +622,16 @@ class LoopThread(threading.Thread):
         self.mode = "idle"
         self.activity = None
         self._bank_adapted()
-        self.loop.configure(self._config("open_loop", Constant(0.0)), reset_controller=True)
-        self._runs = {"follow": 0, "sat": 0}
+        self._idle()
+        self.loop.guard[G_RUN:] = 0.0  # the guard's counts and its latched trip: cleared
         if reason is not None:
-            self.trip = {"reason": reason, "detail": detail, "at_s": self.loop.t_s}
-            self._event("trip", reason=reason, detail=detail)
+            self.trip = {"reason": reason, "detail": detail, "at_s": self.loop.t_s if at_s is None else at_s}
+            self._event("trip", reason=reason, detail=detail, at_s=self.trip["at_s"])
 
     # --- one block -------------------------------------------------------------------------
     def _step(self) -> Trace:
         n = self._block_steps()
+        self._arm_guard()
         if self.mode == "identify" and self._ident_gen is not None:
             try:
                 return next(self._ident_gen)
@@ -564,7 +641,7 @@ class LoopThread(threading.Thread):
                 self._ident_gen = None
                 self._event("identified", pairs=self.identification.pairs)
                 self.mode, self._mode_to = "idle", "idle"
-                self.loop.configure(self._config("open_loop"), reset_controller=True)
+                self._idle()
         if self.mode == "train" and self._train_future is not None:
             self._drain_training_progress()
             if self._train_future.done():
@@ -575,10 +652,17 @@ class LoopThread(threading.Thread):
                 return next(gen)
             except StopIteration as stop:
                 self._activity_run = self.activity = None
+                self._idle()
                 done(stop.value)
+        self._arm_guard()  # the mode may have changed above
         if self.mode == "track":
             return self.loop.run(n, self.s.u_ref_A)
         return self.loop.run(n, 0.0)
+
+    def _idle(self) -> None:
+        """The loop as idle runs it: open loop at zero current with no reference (a procedure's
+        or the Track's would go on moving omega_ref and the error while nothing moves)."""
+        self.loop.configure(self._config("open_loop", Constant(0.0)), reset_controller=True)
 
     def _start_activity(self, name: str, gen, done) -> None:
         """Stop what runs and drive the rig with ``gen`` (a generator not yet started: its body
@@ -650,49 +734,58 @@ class LoopThread(threading.Thread):
         self._event("trained", epochs=lm.epochs, final_sse=lm.final_sse)
 
     # --- trips -----------------------------------------------------------------------------
-    def _check(self, tr: Trace) -> None:
-        lim = self.s.limits
-        finite, w_max, outward, end_stop, longest, follow, peak, sat = scan_block(
-            tr["omega"],
-            tr["u"],
-            tr["theta"],
-            tr["x"],
-            tr["friction_hat"],
-            tr["error"],
+    def _arm_guard(self) -> None:
+        """The trips' limits into the loop's guard for its next block: the non-finite check
+        always, the motion trips while something drives the rig, the following error while no
+        activity does (the kernel leaves it out in open loop)."""
+        lim, rig = self.s.limits, self.rig
+        armed = self._armed_for
+        if armed is not None and armed[0] == self.mode and armed[1] == self.activity and armed[2] is lim:
+            return  # as armed: most blocks
+        self._armed_for = (self.mode, self.activity, lim)
+        driving = self.mode in ("track", "identify") or self.activity is not None
+        self.loop.guard[G_ON:G_RUN] = (
+            1.0,
+            float(driving),
+            float(driving and self.activity is None),
+            lim.overspeed_rps,
             lim.travel_limit_m,
-            self.rig.stroke_rev,
+            rig.travel_m_per_rev,
+            rig.stroke_rev,
             lim.following_error_rps,
-            self.rig.i_max_A,
-            self._runs["follow"],
-            self._runs["sat"],
+            lim.following_error_s,
+            rig.i_max_A,
+            lim.saturation_s,
         )
-        if not (finite and np.isfinite(self.loop.x).all() and np.isfinite(self.loop.cs).all()):
+
+    def _check(self, tr: Trace) -> None:
+        """Act on the trip the block's guard caught (at its sample: the current is zero from
+        there on already): a safe stop with that sample's time and value."""
+        g = self.loop.guard
+        code = int(g[G_CODE])
+        at_s = float(g[G_K]) * self.rig.dt_s
+        if code == TRIP_NON_FINITE or not (np.isfinite(self.loop.x).all() and np.isfinite(self.loop.cs).all()):
             last = tr["theta"][np.isfinite(tr["theta"])]
             theta = float(np.clip(last[-1], -self.rig.stroke_rev, self.rig.stroke_rev)) if last.size else 0.0
             self.loop.reset_state(theta)
-            self._safe_stop("non_finite", "a non-finite number in the rig or the controller")
+            detail = "a non-finite number in the rig or the controller"
+            self._safe_stop("non_finite", detail, at_s if code == TRIP_NON_FINITE else None)
             return
-        driving = self.mode in ("track", "identify") or self.activity is not None
-        if not driving:
-            return
-        dt = self.rig.dt_s
-        if w_max > lim.overspeed_rps:
-            self._safe_stop("overspeed", f"|omega| {w_max:.1f} rps > {lim.overspeed_rps} rps")
-            return
-        if outward or end_stop:
-            what = "end stop contact" if end_stop else f"|x| beyond the soft limit {lim.travel_limit_m} m"
-            self._safe_stop("travel_limit", what)
-            return
-        if self.loop.config.controller != "open_loop" and self.activity is None:
-            self._runs["follow"] = follow
-            if longest * dt > lim.following_error_s:
-                self._safe_stop(
-                    "following_error", f"|omega_ref - omega| > {lim.following_error_rps} rps for {longest * dt:.2f} s"
-                )
-                return
-        self._runs["sat"] = sat
-        if peak * dt > lim.saturation_s:
-            self._safe_stop("saturation", f"current at the {self.rig.i_max_A} A clamp for a net {peak * dt:.2f} s")
+        if code != TRIP_NONE:
+            self._safe_stop(TRIP_REASONS[code], self._trip_detail(code, float(g[G_VALUE])), at_s)
+
+    def _trip_detail(self, code: int, value: float) -> str:
+        """What crossed which limit, with the value at the sample that crossed it."""
+        lim = self.s.limits
+        if code == TRIP_OVERSPEED:
+            return f"|omega| {value:.3f} rps > {lim.overspeed_rps} rps"
+        if code == TRIP_TRAVEL:
+            return f"|x| {value:.4f} m beyond the soft limit {lim.travel_limit_m} m, moving outward"
+        if code == TRIP_END_STOP:
+            return f"end stop contact at |x| {value:.4f} m"
+        if code == TRIP_FOLLOWING:
+            return f"|omega_ref - omega| > {lim.following_error_rps} rps for {value:.2f} s"
+        return f"current at the {self.rig.i_max_A} A clamp for a net {value:.2f} s"
 
     # --- tracking figures ------------------------------------------------------------------
     def _track_cycles(self, tr: Trace) -> list[int]:
@@ -782,5 +875,6 @@ class LoopThread(threading.Thread):
             "writer_pid": self.capture.writer.process.pid if self.capture.writer.process is not None else None,
             "events": list(self.events)[-20:],
             "loop_scheduling": self.scheduling,
+            "loop_warm": self._warm.is_set(),
             **self.extra_state,
         }

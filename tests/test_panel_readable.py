@@ -62,7 +62,7 @@ def test_network_tab_draws_the_curve_and_reads_small_weights(browser, served):
     w1[1][0] = 8.87e-5
     httpx.patch(f"{base}/api/params", json={"network": {"W1": w1}}).raise_for_status()
     field = page.locator("xpath=//label[normalize-space()='W1[1][0]']/following::input[1]")
-    until(lambda: field.input_value() == "0.0000887", what="W1[1][0] shown with its digits")
+    until(lambda: field.input_value() == "8.87e-05", what="W1[1][0] shown with its digits, exactly")
     until(lambda: "8.87e-05" in page.locator("[data-display='weights']").inner_text(), what="the weights table")
     pruned = page.locator("xpath=//label[normalize-space()='W1[0][1]']/following::input[1]")
     pruned.fill("0.5")  # a pruned weight: said so beside it, not taken silently

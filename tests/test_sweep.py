@@ -256,7 +256,7 @@ def test_sweep_plot_heat_map_and_lines(sequential, tmp_path):
 
 
 def test_readme_shows_the_example_spec_as_printed():
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "docs" / "sweeps.md").read_text()
     text = stribeck("sweep", "--example", "kv-payload").stdout
     assert f"```toml\n{text}```" in readme
 

@@ -25,7 +25,7 @@ from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
 from web.inputs import QUIET_S
 
 _KV_BOX = "xpath=//label[normalize-space()='kv [1/s]']/following::input[not(@type='hidden')][1]"
-"""the number box of the NFL's kv slider"""
+"""the text field of the NFL's kv"""
 TARGETS = {
     "lateness_p99_ms": 2.0,
     "lateness_max_ms": 10.0,

@@ -100,13 +100,14 @@ class Ctx:
             return str(exc)
         return None
 
-    def load_set(self, client, name: str) -> None:
+    def load_set(self, client, name: str, part: str | None = None) -> None:
+        """The set ``name``, or only its ``part`` (``gains``, ``network``)."""
         try:
             doc = self.sets.get(name)
         except (KeyError, DataError, ValidationError) as exc:
             self.notify(client, "Sets", f"cannot load {name}: {exc}")
             return
-        self.patch(client, **doc)
+        self.patch(client, **(doc if part is None else {part: doc[part]}))
 
     # --- the server's state --------------------------------------------------------------
     def state(self) -> dict:

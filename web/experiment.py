@@ -1,5 +1,6 @@
-"""The Experiment tab: modes, STOP and Home, the controller for Track, the reference, the
-speed, the open-loop current, identification and training in words, the rig, access."""
+"""The Experiment tab: modes and Home (STOP is in the safety panel, seen from every tab), the
+controller for Track, the reference, the speed, the open-loop current, identification and
+training in words, the rig, access."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from core.standin.scenarios import scenario_names
 from server import commands as cm
 from web.context import Ctx
 from web.header import rig_text
-from web.inputs import Html, LiveInput
+from web.inputs import Html, LiveInput, NumberField
 from web.text import duration
 
 
@@ -53,13 +54,23 @@ def training_text(st: dict) -> str:
     return "not trained: Train fits the network to the identification's pairs"
 
 
+def open_loop_note(mode: str | None, running: str | None) -> str:
+    """Where the open-loop current is not in use now: what it needs."""
+    if mode == "track" and running == "open_loop":
+        return ""
+    return (
+        "<div style='color:#666;font-size:12px;margin-top:-4px' data-display='u-ref-needs'>"
+        "drives the rig in Track with the controller open_loop"
+        f" (now: {html.escape(str(mode))}, {html.escape(str(running))})</div>"
+    )
+
+
 class ExperimentTab:
     def __init__(self, ctx: Ctx, gui) -> None:
         self.ctx = ctx
         self._planned_s = planned_duration_s(dt_s=ctx.dt_s)
         mode = gui.add_button_group("Mode", ("Identify", "Train", "Track"))
         mode.on_click(lambda e: ctx.send(e.client, cm.ModeRequest(mode=e.target.value.lower())))
-        gui.add_button("STOP", color="red").on_click(lambda e: ctx.send(e.client, cm.StopOp(op="stop")))
         gui.add_button("Home").on_click(lambda e: ctx.send(e.client, cm.HomeOp(op="home")))
         self.controller = gui.add_dropdown(
             "Controller for Track",
@@ -69,10 +80,10 @@ class ExperimentTab:
         )
         self.controller.on_update(self._on_controller)
         self.ref_kind = gui.add_dropdown("Reference", REFERENCES, initial_value="paper")
-        self.ref_amp = gui.add_number("Amplitude [rps]", 12.0, step=0.1, visible=False)
-        self.ref_freq = gui.add_number("Frequency [rad/s]", 2.5, step=0.01, visible=False)
-        self.ref_value = gui.add_number("Value [rps]", 1.0, step=0.1, visible=False)
-        self.ref_at = gui.add_number("Step at [s]", 0.0, step=0.1, visible=False)
+        self.ref_amp = NumberField(gui, "Amplitude [rps]", 12.0, visible=False)
+        self.ref_freq = NumberField(gui, "Frequency [rad/s]", 2.5, visible=False)
+        self.ref_value = NumberField(gui, "Value [rps]", 1.0, visible=False)
+        self.ref_at = NumberField(gui, "Step at [s]", 0.0, lo=0.0, visible=False)
         self.ref_kind.on_update(lambda e: self._show_reference_fields())
         gui.add_button("Apply reference").on_click(self._on_reference)
         speed = gui.add_button_group("Speed", ("x1", "x10", "max"))
@@ -90,6 +101,7 @@ class ExperimentTab:
             what="u_ref_A",
             submit=lambda client, v: ctx.patch_error(client, u_ref_A=v),
         )
+        self.u_ref_needs = Html(gui, "")
         gui.add_markdown("**Identification** (constant-velocity sweeps)")
         self.ident_bar = gui.add_progress_bar(0.0)
         self.ident_text = Html(gui, "<div data-display='ident'>not run</div>")
@@ -155,12 +167,16 @@ class ExperimentTab:
     def _on_reference(self, e) -> None:
         kind = self.ref_kind.value
         doc = {"kind": kind}
-        if kind == "sine":
-            doc |= {"amplitude_rps": self.ref_amp.value, "frequency_rad_s": self.ref_freq.value}
-        elif kind == "constant":
-            doc |= {"value_rps": self.ref_value.value}
-        elif kind == "step":
-            doc |= {"value_rps": self.ref_value.value, "at_s": self.ref_at.value}
+        try:
+            if kind == "sine":
+                doc |= {"amplitude_rps": self.ref_amp.typed(), "frequency_rad_s": self.ref_freq.typed()}
+            elif kind == "constant":
+                doc |= {"value_rps": self.ref_value.typed()}
+            elif kind == "step":
+                doc |= {"value_rps": self.ref_value.typed(), "at_s": self.ref_at.typed()}
+        except ValueError as exc:
+            self.ctx.notify(e.client, "Refused", str(exc))
+            return
         self.ctx.patch(e.client, reference=doc)
 
     def _show(self, key, handle, value) -> None:
@@ -174,6 +190,10 @@ class ExperimentTab:
         if p:
             self._show("controller", self.controller, p["controller"])
             self.u_ref.show(p["u_ref_A"])
+            note = open_loop_note(st.get("mode"), st.get("controller"))
+            if self._shown.get("u_ref_needs") != note:
+                self._shown["u_ref_needs"] = note
+                self.u_ref_needs.content = note
             rig = p.get("rig")
             if self._shown.get("rig", self) != rig:
                 self._shown["rig"] = rig

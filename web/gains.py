@@ -104,7 +104,7 @@ class GainsTab:
                         step=GAIN_STEPS[g],
                         span=(lo, SLIDER_MAX[ctrl, g]),
                         what=f"{ctrl} {g}",
-                        hint=f"[{lo:g}, {hi:g}] {unit}; type a value beyond the track to grow it",
+                        hint=f"the server takes {lo:g} to {hi:g} {unit}; the track grows to hold a value beyond it",
                         submit=lambda client, v, c=ctrl, g=g: ctx.patch_error(client, gains={c: {g: v}}),
                     )
         with self.folders["lugre"]:
@@ -124,7 +124,6 @@ class GainsTab:
                     lo=1e-6,
                     hi=1.0,
                     step=1e-5,
-                    decimals=6,
                     what="forgetting",
                     hint="0 < lambda <= 1; memory about 1e-4 s / (1 - lambda)",
                     submit=lambda client, v: ctx.patch_error(client, adaptation={"forgetting": v}),
@@ -157,8 +156,12 @@ class GainsTab:
             self.adapted = Html(gui, adapted_html({}))
         with gui.add_folder("Presets"):
             for name in ("paper-sim", "paper-exp"):
-                gui.add_button(name).on_click(lambda e, n=name: ctx.load_set(e.client, n))
-            gui.add_button("Reset to paper-sim").on_click(lambda e: ctx.load_set(e.client, "paper-sim"))
+                gui.add_button(f"{name} gains", hint=f"every controller's gains of {name}; the weights stay").on_click(
+                    lambda e, n=name: ctx.load_set(e.client, n, part="gains")
+                )
+            gui.add_button(
+                "Paper's network weights", hint="W1 and W2 as the paper gives them (Network tab); the gains stay"
+            ).on_click(lambda e: ctx.load_set(e.client, "paper-sim", part="network"))
         self._switch_shown: bool | None = None
         self._adapted_shown = ""
         self._presliding_shown = presliding_html({})

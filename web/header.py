@@ -1,12 +1,11 @@
-"""The control panel's header, seen from every tab: a trip until it is acknowledged, what
-runs now and what Track will run, the rig, and the numeric displays."""
+"""The control panel's header, above the tabs: what runs now and what Track will run, the
+speed, the rig, and the numeric displays (STOP and a trip: :mod:`web.safety`)."""
 
 from __future__ import annotations
 
 import html
 
 from core.standin.scenarios import load_scenario
-from server import commands as cm
 from web.context import Ctx
 from web.inputs import Html
 
@@ -23,6 +22,11 @@ def rig_text(rig: dict | None) -> str:
     )
 
 
+def speed_text(speed: object) -> str:
+    """'x1', 'x10', or 'max' (as fast as it goes: no factor)"""
+    return "max" if str(speed) == "max" else f"x{speed}"
+
+
 def status_html(st: dict, rig: str = "rig: nominal") -> str:
     if not st:
         return "<div style='font-size:13px'>waiting for the loop</div>"
@@ -33,7 +37,7 @@ def status_html(st: dict, rig: str = "rig: nominal") -> str:
         f"mode <b data-display='status-mode'>{html.escape(st['mode'])}{act}</b>"
         f" &middot; running now: <b data-display='running-now'>{html.escape(str(st['controller']))}</b>"
         f" &middot; for Track: <b>{html.escape(str(p.get('controller', '-')))}</b>"
-        f" &middot; speed x{html.escape(str(st['speed']))}"
+        f" &middot; speed <b data-display='speed'>{html.escape(speed_text(st['speed']))}</b>"
         f"<br>{html.escape(rig)}</div>"
     )
 
@@ -78,9 +82,6 @@ def display_html(st: dict) -> str:
 class Header:
     def __init__(self, ctx: Ctx, gui) -> None:
         gui.add_markdown("**stribeck** - simulated robot drive with friction")
-        self.trip_banner = Html(gui, "", visible=False)
-        self.trip_ack = gui.add_button("Acknowledge trip", color="red", visible=False)
-        self.trip_ack.on_click(lambda e: ctx.send(e.client, cm.AckTripOp(op="ack_trip")))
         self.status = Html(gui, status_html({}))
         self.display = Html(gui, display_html({}))
         self._rig_key: object = None
@@ -92,12 +93,3 @@ class Header:
             self._rig_key, self._rig = rig, rig_text(rig)
         self.status.content = status_html(st, self._rig)
         self.display.content = display_html(st)
-        trip = st.get("trip")
-        self.trip_banner.content = (
-            "<div data-display='trip' style='background:#c92a2a;color:white;padding:6px 8px;border-radius:4px;"
-            f"font-size:13px'><b>TRIP: {html.escape(str(trip['reason']))}</b> at t = {trip['at_s']:.3f} s"
-            f" - {html.escape(str(trip.get('detail') or ''))}. The rig is stopped (current 0).</div>"
-            if trip
-            else ""
-        )
-        self.trip_banner.visible = self.trip_ack.visible = bool(trip)

@@ -1,32 +1,32 @@
-"""Inputs that change the live rig: the page never sends a value the user did not enter.
+"""Inputs that change the live rig: the page sends exactly the number typed, once, and never
+a value the user did not enter.
 
-- A write from Python (the sync thread showing the server's value, or a refusal putting it
-  back) fires viser's callback with ``client=None``; such events are not the user's and
-  are never sent.
-- A value reaches the rig once the input has been still for ``QUIET_S`` (a debounce): a
-  drag sends the value it rests on, typing ``0.05`` never runs 0 on the way, and at most
-  1/QUIET_S values a second leave the page, always including the last.
-- A slider whose track is shorter than the server's range grows its track to hold a typed
-  value (or a value set over the API); it never clamps and writes back. The browser's own
-  number box clamps on blur to the track it last knew: a value equal to that old bound
-  arriving just after a value beyond it is the browser's clamp, not the user's, and is
-  dropped.
-- A refused value shows a red line under the input (viser's notifications are global and
-  far from the field) until the next accepted value, and the input shows the server's value
-  again (written by the sync thread, as every value that shows server state).
+- A typed value lives in a text field, never in the browser's number box: that box drops a
+  typed "." on its way back from the store (37.5 typed became 375) and clamps on blur.
+- A value is committed once its text has been still for ``QUIET_S`` and reads as a complete
+  number (:mod:`web.numbers`): the prefixes typed on the way ("3", "37", "37.") are never
+  sent, and Enter, Tab or a click elsewhere leave the text still, so they commit it too.
+  Text that is no number, or one outside the server's range, is refused beside the field.
+- A slider, where there is one, is the same value's track: a drag commits the value it rests
+  on. Its track is its default span, grown to hold the server's value (never clamped), and
+  back to the default once the value is inside it again.
+- A write from Python (the sync thread showing the server's value) fires viser's callback
+  with ``client=None``; such events are not the user's and are never sent.
 """
 
 from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Callable
 
-QUIET_S = 0.25
-"""an input's value is sent once it has not changed for this long [s]"""
-CLAMP_ECHO_S = 1.5
-"""after a value beyond its track, the track's old bounds from the browser are its clamp [s]"""
+from web.numbers import Typed, fmt_number, fmt_value, read_number
+
+QUIET_S = 0.6
+"""typed text is committed once it has not changed for this long [s]: longer than the pause
+between two keys of one number"""
+DRAG_QUIET_S = 0.25
+"""a slider's value is committed once it has rested this long [s]"""
 
 Submit = Callable[[object, float], str | None]
 """(client, value) -> None when applied, else the reason it was refused"""
@@ -44,8 +44,8 @@ def nice_ceil(v: float, limit: float) -> float:
     return limit
 
 
-def fmt_value(v: float) -> str:
-    return f"{v:.6g}"
+def outside(v: float, lo: float, hi: float) -> str:
+    return f"{fmt_value(v)} is outside [{fmt_value(lo)}, {fmt_value(hi)}]"
 
 
 class Html:
@@ -77,10 +77,104 @@ class Html:
         self._h.visible = value
 
 
+class Note:
+    """The line under a field: why a value was refused (viser's notifications are global and
+    far from the field), or that the text is not a number yet."""
+
+    REFUSED = "<div style='color:#c92a2a;font-size:12px;margin-top:-4px' data-display='refused'>refused: {}</div>"
+    WAITING = "<div style='color:#666;font-size:12px;margin-top:-4px'>{}: nothing sent</div>"
+
+    def __init__(self, gui) -> None:
+        self._h = Html(gui, "", visible=False)
+
+    def refused(self, why: str) -> None:
+        self._show(self.REFUSED.format(why))
+
+    def waiting(self, why: str) -> None:
+        self._show(self.WAITING.format(why))
+
+    def clear(self) -> None:
+        if self._h.visible:
+            self._h.visible = False
+
+    def _show(self, content: str) -> None:
+        self._h.content = content
+        self._h.visible = True
+
+
+class NumberField:
+    """A typed number read when a button uses it (a capture's length, a reference's
+    amplitude): ``typed()`` gives exactly the number in the field, or raises ValueError
+    with the reason; text that will not do is marked under the field as it is typed."""
+
+    def __init__(
+        self,
+        gui,
+        label: str,
+        initial: float,
+        *,
+        lo: float = -math.inf,
+        hi: float = math.inf,
+        integer: bool = False,
+        **kw,
+    ) -> None:
+        self.label, self.lo, self.hi, self.integer = label, lo, hi, integer
+        self.handle = gui.add_text(label, fmt_number(initial), **kw)
+        self.note = Note(gui)
+        self._timer: threading.Timer | None = None
+        self._lock = threading.Lock()
+        self.handle.on_update(self._on_update)
+
+    @property
+    def visible(self) -> bool:
+        return self.handle.visible
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        self.handle.visible = value
+        if not value:
+            self.note.clear()
+
+    def typed(self) -> float:
+        r = self.check(read_number(self.handle.value))
+        if r.value is None:
+            raise ValueError(f"{self.label}: {r.why}")
+        return r.value
+
+    def check(self, r: Typed) -> Typed:
+        """``r`` refused when outside [lo, hi], or not whole where a count is asked for."""
+        if r.value is not None and self.integer and not r.value.is_integer():
+            return Typed(r.text, why=f"{self.label} = {fmt_value(r.value)} is not a whole number")
+        if r.value is not None and not self.lo <= r.value <= self.hi:
+            why = f"{self.label} = {outside(r.value, self.lo, self.hi)}"
+            return Typed(r.text, why=why)
+        return r
+
+    def _on_update(self, e) -> None:
+        if e.client is None:
+            return
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+            self._timer = threading.Timer(QUIET_S, self._mark)
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _mark(self) -> None:
+        r = self.check(read_number(self.handle.value))
+        if r.value is not None:
+            self.note.clear()
+        elif r.incomplete:
+            self.note.waiting(r.why)
+        else:
+            self.note.refused(r.why)
+
+
 class LiveInput:
-    """One live setting: a slider (``span`` given) or a number field, its refusal line, and
-    the debounced path to the server. ``lo``/``hi`` are the server's range [the setting's
-    unit]; ``submit`` sends a value through the loop's validated command path."""
+    """One live setting: a text field for its exact typed value, a slider as its track
+    (``span`` given), the line under them, and the path to the server. ``lo``/``hi`` are the
+    server's range [the setting's unit]; ``submit`` sends a value through the loop's
+    validated command path."""
 
     def __init__(
         self,
@@ -95,28 +189,24 @@ class LiveInput:
         initial: float | None = None,
         hint: str | None = None,
         what: str | None = None,
-        decimals: int | None = None,
     ) -> None:
         self.lo, self.hi, self.submit = lo, hi, submit
         self.what = what or label
-        self.slider = span is not None
+        self.span = span
         v0 = initial if initial is not None else (span[0] if span else lo)
+        self.handle = gui.add_text(label, fmt_number(v0), hint=hint)
+        self.slider = None
         if span is not None:
-            self.handle = gui.add_slider(label, min=span[0], max=span[1], step=step, initial_value=v0, hint=hint)
-        else:
-            # no min/max: the browser would clamp a typed value on blur and send the clamp
-            self.handle = gui.add_number(label, v0, step=step, hint=hint)
-            if decimals is not None:  # shown; viser derives 4 from a 1e-4 step, and 8.87e-5 would read 0.0001
-                self.handle.precision = decimals
-        self.note = Html(gui, "", visible=False)
+            self.slider = gui.add_slider("", min=span[0], max=span[1], step=step, initial_value=v0)
+            self.slider.on_update(self._on_drag)
+        self.note = Note(gui)
         self._lock = threading.RLock()
         self._server: float | None = None
-        self._pending: tuple[float, object] | None = None
+        self._shown: float | None = v0
         self._timer: threading.Timer | None = None
         self._in_flight = False
-        self._echo: tuple[tuple[float, float], float] | None = None
         self._restore = False
-        self.handle.on_update(self._on_update)
+        self.handle.on_update(self._on_text)
 
     @property
     def busy(self) -> bool:
@@ -125,45 +215,45 @@ class LiveInput:
             return self._timer is not None or self._in_flight
 
     # --- from the browser --------------------------------------------------------------
-    def _on_update(self, e) -> None:
-        if e.client is None:  # a write from Python, not the user
-            return
-        v = float(self.handle.value)
-        now = time.monotonic()
-        with self._lock:
-            if self._echo is not None and now < self._echo[1] and v in self._echo[0]:
-                return  # the browser clamped a value beyond its old track
-            if self.slider:
-                lo_t, hi_t = self.handle.min, self.handle.max
-                if not lo_t <= v <= hi_t:
-                    self._echo = ((float(lo_t), float(hi_t)), now + CLAMP_ECHO_S)
-            if not math.isfinite(v) or not self.lo <= v <= self.hi:
-                self._cancel()
-                self._refuse(
-                    e.client,
-                    f"{self.what} = {fmt_value(v)} is outside [{fmt_value(self.lo)}, {fmt_value(self.hi)}]",
-                )
-                return
-            if self.slider:
-                self._fit_track(v)
-            self._cancel()
-            if self._server is not None and v == self._server:
-                return
-            self._pending = (v, e.client)
-            self._timer = threading.Timer(QUIET_S, self._fire)
-            self._timer.daemon = True
-            self._timer.start()
+    def _on_text(self, e) -> None:
+        if e.client is not None:
+            self._wait(QUIET_S, lambda: read_number(self.handle.value), e.client)
 
-    def _cancel(self) -> None:
-        if self._timer is not None:
-            self._timer.cancel()
-        self._timer, self._pending = None, None
+    def _on_drag(self, e) -> None:
+        if e.client is not None:
+            v = float(self.slider.value)
+            self._wait(DRAG_QUIET_S, lambda: Typed(fmt_number(v), value=v), e.client)
 
-    def _fire(self) -> None:
+    def _wait(self, quiet_s: float, read: Callable[[], Typed], client) -> None:
+        """Commit what ``read`` gives once nothing changed for ``quiet_s``."""
         with self._lock:
-            if self._pending is None or threading.current_thread() is not self._timer:
+            if self._timer is not None:
+                self._timer.cancel()
+            timer = threading.Timer(quiet_s, lambda: self._fire(timer, read, client))
+            self._timer = timer
+            timer.daemon = True
+            timer.start()
+
+    def _fire(self, timer, read: Callable[[], Typed], client) -> None:
+        with self._lock:
+            if timer is not self._timer:
+                return  # a newer key or drag replaced it
+            self._timer = None
+            r = read()
+            if r.value is None:
+                if r.incomplete:
+                    self.note.waiting(r.why)
+                else:
+                    self._refuse(client, f"{self.what} = {r.why}")
                 return
-            (v, client), self._pending, self._timer = self._pending, None, None
+            v = r.value
+            if not self.lo <= v <= self.hi:
+                self._refuse(client, f"{self.what} = {outside(v, self.lo, self.hi)}")
+                return
+            if v == self._server:
+                self.note.clear()
+                self._restore = True  # the other widget may still show its own value
+                return
             self._in_flight = True
         try:
             err = self.submit(client, v)
@@ -173,38 +263,50 @@ class LiveInput:
             self._in_flight = False
             if err is None:
                 self._server = v
-                self.note.visible = False
+                self._restore = True  # the slider (or the text) follows the committed value
+                self.note.clear()
             elif self._timer is None:
                 self._refuse(client, err)
 
     def _refuse(self, client, why: str) -> None:
         kept = f"; kept {fmt_value(self._server)}" if self._server is not None else ""
-        self.note.content = f"<div style='color:#c92a2a;font-size:12px;margin-top:-4px'>refused: {why}{kept}</div>"
-        self.note.visible = True
+        self.note.refused(why + kept)
         if client is not None:
             client.add_notification("Refused", why + kept, color="red", auto_close_seconds=6.0)
         self._restore = True  # the sync thread puts the server's value back (only it writes server state)
 
-    def _fit_track(self, v: float) -> None:
-        """Grow the slider's track to hold ``v`` (never shrink, never clamp)."""
-        if v > self.handle.max:
-            self.handle.max = nice_ceil(v, self.hi)
-        if v < self.handle.min:
-            self.handle.min = -nice_ceil(-v, -self.lo) if v < 0 else self.lo
-
     # --- from the server ---------------------------------------------------------------
     def show(self, v: float) -> None:
-        """The server's value (sync thread): written when it changed (or after a refusal),
-        unless the user's own value is pending. Never on every tick: viser takes a typed
-        value into the handle before its callback runs, and a write in between would put the
-        old value back over it."""
+        """The server's value (sync thread): written when it changed (or after a commit or a
+        refusal), unless the user's own value is pending. Never on every tick: viser takes
+        typed text into the handle before its callback runs, and a write in between would
+        put the old value back over it."""
         with self._lock:
-            changed = self._server is None or float(v) != self._server
-            self._server = float(v)
+            v = float(v)
+            changed = self._server is None or v != self._server
+            self._server = v
             if self._timer is not None or self._in_flight or not (changed or self._restore):
                 return
             self._restore = False
-            if self.slider:
-                self._fit_track(self._server)
-            if self.handle.value != self._server:
-                self.handle.value = self._server
+            if read_number(self.handle.value).value != v:
+                self.handle.value = fmt_number(v)
+            if self.slider is not None:
+                self._move_slider(v)
+
+    def _move_slider(self, v: float) -> None:
+        """The track: the default span, grown to hold ``v``; bounds that widen are set before
+        the value, bounds that narrow after it, so the browser never clamps."""
+        lo0, hi0 = self.span
+        hi_t = hi0 if v <= hi0 else nice_ceil(v, self.hi)
+        lo_t = lo0 if v >= lo0 else (-nice_ceil(-v, -self.lo) if v < 0 else self.lo)
+        s = self.slider
+        if hi_t > s.max:
+            s.max = hi_t
+        if lo_t < s.min:
+            s.min = lo_t
+        if s.value != v:
+            s.value = v
+        if hi_t < s.max:
+            s.max = hi_t
+        if lo_t > s.min:
+            s.min = lo_t

@@ -11,7 +11,7 @@ from core.network.model import make_weights
 from server import commands as cm
 from web.context import Ctx
 from web.inputs import Html, LiveInput
-from web.plots import AXES, LIN, friction_curve, set_data
+from web.plots import AXES, LIN, PADDING, friction_curve, set_data
 
 NEURONS = ("Stribeck", "viscous", "sign")
 
@@ -55,6 +55,7 @@ class NetworkTab:
             aspect=1.4,
             scales=LIN,
             axes=AXES,
+            padding=PADDING,
         )
         self._curve_key = None
         self._mask_shown: dict = {}
@@ -66,7 +67,6 @@ class NetworkTab:
             lo=-limit,
             hi=limit,
             step=1e-4,
-            decimals=10,
             submit=lambda client, v: self._send_element(client, which, row, col, v),
         )
 

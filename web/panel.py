@@ -31,10 +31,13 @@ from web.diagnose import DiagnoseTab
 from web.experiment import ExperimentTab
 from web.gains import GainsTab
 from web.header import Header
+from web.labels import name_inputs
 from web.liveplots import LivePlots
 from web.network import NetworkTab
+from web.safety import SafetyPanel
 from web.scene import RigScene
 from web.sets import SetsTab
+from web.style import install as install_style
 from web.sweeps import SweepsTab
 from web.trace import TraceTab
 
@@ -72,6 +75,7 @@ class Panel:
         self.server = viser.ViserServer(host=host, port=port, label="stribeck", verbose=False)
         limit_browsers(self.server, max_browsers)
         self.server.gui.configure_theme(dark_mode=False, show_logo=False)
+        name_inputs(self.server)
         self._stop = threading.Event()
         self.ctx = Ctx(
             self.server,
@@ -90,6 +94,8 @@ class Panel:
         gui = self.server.gui
         gui.main_panel.dock_right()
         gui.main_panel.set_width(MAIN_WIDTH_PX)
+        install_style(gui, MAIN_WIDTH_PX)
+        self.safety = SafetyPanel(self.ctx, gui)
         self.header = Header(self.ctx, gui)
         tabs = gui.add_tab_group()
         with tabs.add_tab("Experiment"):
@@ -109,7 +115,17 @@ class Panel:
             self.sweeps = SweepsTab(self.ctx, gui, self.sweep_jobs)
         self.plots = LivePlots(gui)
         self.ctx.recordings_changed()
-        self._views = (self.header, self.experiment, self.gains, self.network, self.trace, self.diagnose, self.sweeps)
+        self._views = (
+            self.safety,
+            self.header,
+            self.experiment,
+            self.gains,
+            self.network,
+            self.trace,
+            self.sets,
+            self.diagnose,
+            self.sweeps,
+        )
         self._thread = threading.Thread(target=self._sync, name="stribeck-panel-sync", daemon=True)
         self._thread.start()
 
@@ -148,6 +164,7 @@ class Panel:
             for view in self._views:
                 view.sync(st)
             self.plots.sync(st, blocks)
+            self.scene.show_trip(bool(st.get("trip")))
             sig = st.get("signals", {})
             self._tick += 1
             if sig and self.experiment.animate.value and self._tick % SCENE_EVERY == 0:

@@ -13,8 +13,16 @@ from core.network.model import forward
 
 LIN = {"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)}
 """uPlot treats x as a date unless told"""
-AXES = (up.Axis(space=60, size=36), up.Axis(space=22, size=64))
-"""x, y: more ticks than uPlot's default and a y gutter wide enough for '-12.5'"""
+AXES = (up.Axis(space=60, size=28, gap=2, ticks={"size": 5}), up.Axis(space=22, size=64))
+"""x, y: more ticks than uPlot's default, short x ticks and a low x gutter (plots are
+flat: four fit a low window), a y gutter wide enough for '-12.5'"""
+PADDING = (10, 24, 0, 0)
+"""[top, right, bottom, left] px: uPlot draws the top y tick's label centred on the plot's
+top edge, and viser's default top padding of 0 cuts it in half"""
+TRIP_SCALE = "trip"
+"""the trip band's own y scale, [0, 1]: the band spans the plot whatever the signal's range"""
+TRIP_FILL = "rgba(201, 42, 42, 0.22)"
+"""web.safety's banner red, see-through"""
 
 
 def soft_range(half: float) -> dict:
@@ -23,19 +31,29 @@ def soft_range(half: float) -> dict:
     return {"min": {"pad": 0.1, "soft": -half, "mode": 2}, "max": {"pad": 0.1, "soft": half, "mode": 2}}
 
 
-def live_plot(gui, title: str, labels: list[str], colors: list[str], half: float, window_s: float):
+def trip_series() -> up.Series:
+    """A red band where its data is 1 (since a trip), on a scale of its own: 0 elsewhere
+    fills nothing."""
+    return up.Series(label="tripped", scale=TRIP_SCALE, stroke="rgba(0, 0, 0, 0)", width=0, fill=TRIP_FILL, fillTo=0)
+
+
+def live_plot(gui, title: str, labels: list[str], colors: list[str], half: float, window_s: float, aspect: float):
     """A live plot: t - t_newest [s] in the fixed range [-window_s, 0] against one line per
-    label; ``half`` the least half-span of its y axis [the signal's unit]."""
+    label and, last, the trip band (0 or 1 per sample, see :func:`trip_series`); ``half``
+    the least half-span of its y axis [the signal's unit]."""
     z = np.array([-window_s, 0.0])
     series = (
         up.Series(label="t - now [s]"),
         *(up.Series(label=lb, stroke=c, width=1.5) for lb, c in zip(labels, colors, strict=True)),
+        trip_series(),
     )
     scales = {
         "x": up.Scale(time=False, auto=False, range=(-window_s, 0.0)),
         "y": up.Scale(auto=True, range=soft_range(half)),
+        TRIP_SCALE: up.Scale(auto=False, range=(0.0, 1.0)),
     }
-    return gui.add_uplot((z, *[np.zeros(2) for _ in labels]), series, title=title, aspect=2.4, scales=scales, axes=AXES)
+    data = (z, *[np.zeros(2) for _ in labels], np.zeros(2))
+    return gui.add_uplot(data, series, title=title, aspect=aspect, scales=scales, axes=AXES, padding=PADDING)
 
 
 def time_plot(
@@ -48,7 +66,14 @@ def time_plot(
         *(up.Series(label=lb, stroke=c, width=width) for lb, c in zip(labels, colors, strict=True)),
     )
     return gui.add_uplot(
-        (z, *[z for _ in labels]), series, title=title, aspect=aspect, scales=LIN, axes=AXES, visible=visible
+        (z, *[z for _ in labels]),
+        series,
+        title=title,
+        aspect=aspect,
+        scales=LIN,
+        axes=AXES,
+        padding=PADDING,
+        visible=visible,
     )
 
 

@@ -1,6 +1,8 @@
 """The 3-D view: four rods, the carriage moving with x between the end stops, the drum and
-the motor turning with theta, the string; the carriage's colour tells stuck from slipping.
-World units: metres, the stroke along the scene's x axis."""
+the motor turning with theta, the string; the carriage's colour tells stuck from slipping,
+and a red haze around the rig shows a trip until it is acknowledged. Every browser's camera
+frames the whole rig (:mod:`web.camera`). World units: metres, the stroke along the scene's
+x axis."""
 
 from __future__ import annotations
 
@@ -9,11 +11,14 @@ import math
 import numpy as np
 
 from core.params import NOMINAL_RIG
+from web.camera import CameraFraming
 
 STUCK = (220, 70, 60)
 SLIPPING = (60, 170, 90)
 ROD_Y = (-0.03, 0.03)
 ROD_Z = (0.0, 0.05)
+TRIPPED = (201, 42, 42)
+"""web.safety's banner red"""
 
 
 def _quat_x(angle_rad: float) -> tuple[float, float, float, float]:
@@ -76,11 +81,23 @@ class RigScene:
             "/rig/string", points=self._string(0.0), colors=(30, 30, 30), thickness=0.0015
         )
         sc.add_grid("/ground", width=0.5, height=0.3, position=(0.0, 0.0, -0.06), cell_size=0.05)
-        server.initial_camera.position = (0.05, -0.42, 0.22)
-        server.initial_camera.look_at = (-0.02, 0.0, 0.0)
+        left, right = drum_x - 0.02, rig.stroke_m + 0.045  # the drum's rim, the outer face of the end stop
+        self.trip_haze = sc.add_box(
+            "/rig/trip",
+            dimensions=(right - left, 0.12, 0.14),
+            color=TRIPPED,
+            opacity=0.3,
+            position=((left + right) / 2, 0.0, 0.005),
+            visible=False,
+        )
+        self.camera = CameraFraming(server, (left, -0.045, -0.06), (right, 0.045, 0.07))
 
     def _string(self, x_m: float) -> np.ndarray:
         return np.array([[[self.drum_x, 0.0, 0.025 + self.rig.drum_radius_m * 3], [x_m - 0.025, 0.0, 0.035]]])
+
+    def show_trip(self, tripped: bool) -> None:
+        if tripped != self.trip_haze.visible:  # a message to every browser only when it changes
+            self.trip_haze.visible = tripped
 
     def update(self, x_m: float, theta_rev: float, stuck: bool) -> None:
         self.carriage.position = (float(x_m), 0.0, 0.025)

@@ -10,6 +10,7 @@ from core.errors import StribeckError
 from core.sweep.spec import example_names
 from server.sweeps import MAX_WORKERS, SweepJobs
 from web.context import Ctx
+from web.inputs import NumberField
 from web.text import png_figure
 
 log = logging.getLogger("stribeck.panel")
@@ -36,7 +37,7 @@ class SweepsTab:
         names = tuple(example_names())
         first = "kv-quick" if "kv-quick" in names else names[0]
         self.example = gui.add_dropdown("Example sweep", names, initial_value=first)
-        self.workers = gui.add_slider("Workers", min=1, max=MAX_WORKERS, step=1, initial_value=MAX_WORKERS)
+        self.workers = NumberField(gui, "Workers", MAX_WORKERS, lo=1, hi=MAX_WORKERS, integer=True)
         gui.add_button("Run sweep").on_click(self._on_run)
         self.bar = gui.add_progress_bar(0.0)
         self.status = gui.add_markdown("sweep: not run")
@@ -51,8 +52,8 @@ class SweepsTab:
         if not self.ctx.allowed(e.client):
             return
         try:
-            self._job = self.jobs.submit(self.example.value, int(self.workers.value))
-        except StribeckError as exc:
+            self._job = self.jobs.submit(self.example.value, int(self.workers.typed()))
+        except (StribeckError, ValueError) as exc:
             self.ctx.notify(e.client, "Sweeps", str(exc))
 
     def _on_load(self, e) -> None:

@@ -15,11 +15,14 @@ from core.recording.view import csv_bytes
 from core.recording.view import view as view_recordings
 from server import commands as cm
 from web.context import Ctx
-from web.inputs import Html
+from web.inputs import Html, NumberField
 from web.plots import LIN, set_data
 from web.text import table_html
 
 NONE = "(none)"
+DEFAULT_LENGTH_S = 6.0
+"""a capture's default length [s]: two of the paper's 2.513 s cycles, so it holds one whole
+tracking cycle wherever it starts and the viewer shows its RMS"""
 
 
 class TraceTab:
@@ -34,16 +37,16 @@ class TraceTab:
 
     def _build_capture(self, gui) -> None:
         self.cap_signals = {s: gui.add_checkbox(s, s in ("u", "omega", "omega_ref", "x")) for s in CAPTURE_SIGNALS}
-        self.cap_decim = gui.add_number("Decimation", 1, min=1, max=10000, step=1)
-        self.cap_len = gui.add_number("Length [s]", 2.0, min=0.001, max=3600.0, step=0.1)
-        self.cap_pre = gui.add_number("Pre-trigger [s]", 0.0, min=0.0, max=10.0, step=0.1)
+        self.cap_decim = NumberField(gui, "Decimation", 1, lo=1, hi=10000, integer=True)
+        self.cap_len = NumberField(gui, "Length [s]", DEFAULT_LENGTH_S, lo=0.001, hi=3600.0)
+        self.cap_pre = NumberField(gui, "Pre-trigger [s]", 0.0, lo=0.0, hi=10.0)
         self.cap_trig = gui.add_dropdown("Trigger", ("immediate", "level", "mode", "cycle"), initial_value="immediate")
         self.cap_sig = gui.add_dropdown("Level signal", CAPTURE_SIGNALS, initial_value="omega", visible=False)
-        self.cap_level = gui.add_number("Level", 0.0, step=0.01, visible=False)
+        self.cap_level = NumberField(gui, "Level", 0.0, visible=False)
         self.cap_edge = gui.add_dropdown("Edge", ("rising", "falling", "either"), initial_value="rising", visible=False)
         self.cap_mode = gui.add_dropdown("Mode to", MODES, initial_value="track", visible=False)
         self.cap_trig.on_update(lambda e: self._show_trigger_fields())
-        self.cap_repeat = gui.add_number("Repeat", 1, min=1, max=1000, step=1)
+        self.cap_repeat = NumberField(gui, "Repeat", 1, lo=1, hi=1000, integer=True)
         self.cap_label = gui.add_text("Label", "panel")
         gui.add_button("Arm capture").on_click(self._on_arm)
         self.cap_status = gui.add_markdown("no capture")
@@ -57,18 +60,27 @@ class TraceTab:
         kind = self.cap_trig.value
         trig = {"kind": kind}
         if kind == "level":
-            trig |= {"signal": self.cap_sig.value, "level": float(self.cap_level.value), "edge": self.cap_edge.value}
+            trig |= {"signal": self.cap_sig.value, "edge": self.cap_edge.value}
         elif kind == "mode":
             trig |= {"to": self.cap_mode.value}
+        try:
+            if kind == "level":
+                trig["level"] = self.cap_level.typed()
+            typed = {
+                "decimation": int(self.cap_decim.typed()),
+                "length_s": self.cap_len.typed(),
+                "pretrigger_s": self.cap_pre.typed(),
+                "repeat": int(self.cap_repeat.typed()),
+            }
+        except ValueError as exc:
+            self.ctx.notify(e.client, "Refused", str(exc))
+            return
         try:
             req = cm.CaptureRequest.model_validate(
                 {
                     "signals": [s for s, h in self.cap_signals.items() if h.value],
-                    "decimation": int(self.cap_decim.value),
-                    "length_s": float(self.cap_len.value),
-                    "pretrigger_s": float(self.cap_pre.value),
+                    **typed,
                     "trigger": trig,
-                    "repeat": int(self.cap_repeat.value),
                     "label": self.cap_label.value,
                 }
             )

@@ -26,6 +26,7 @@ from core.control.vectors import N_CS
 from core.reference import SINE_RESYNC_STEPS, reference_step
 from core.rig import _gauss, friction_A, rig_step
 from core.step import cogging_feed_forward, controller_step, friction_estimate, registers
+from core.trips import G_CODE, G_K, G_RUN, G_SAT, G_VALUE, guard_limits, guard_sample
 
 # flags
 F_LUGRE, F_POSITION, F_COGGING, F_TWO_MASS, F_BACKLASH, F_LAG, F_SENSING, F_DELAY, F_DRIFT = (1 << i for i in range(9))
@@ -204,12 +205,20 @@ def _lugre_body(theta, omega, z, drive, J, fp, ep, h, stop):
 
 
 @njit(cache=True, nogil=True)
-def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0, rth0, u_ref, out):
+def standin_block(
+    k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0, rth0, u_ref, out, guard
+):
     """Step ``out.shape[1]`` samples of the stand-in from step ``k0``; see the module docstring.
     Rows of ``out``: the sensed angle [rev] and velocity [rps], u [A], F_hat [A], friction [A],
     omega_ref [rps], theta_ref [rev], current [A], carriage angle [rev], motor angle [rev] and
-    velocity [rps] (true)."""
+    velocity [rps] (true). ``guard``: the protective trips, as in :func:`core.loop.run_block`;
+    a trip also disables the amplifier at once (current zero, the delayed commands dropped)."""
     plant, fp, cp, W1, W2, rp = registers(plant, fp, cp, W1, W2, rp)
+    gl = guard_limits(guard)
+    g_on = gl[0]
+    follow_on = gl[2] and ckind != 0  # open loop: no velocity loop to follow
+    run, sat, code = int(guard[G_RUN]), int(guard[G_SAT]), int(guard[G_CODE])
+    k_trip, value = guard[G_K], guard[G_VALUE]
     dt = plant[0]
     n_sub = int(ep[E_NSUB])
     h = dt / n_sub
@@ -245,6 +254,18 @@ def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, r
         u, integ, filt = controller_step(
             ckind, cp, cs, w_ref - w_seen, th_ref - th_seen, dw_ref, fh, integ, filt, u_ref[j], dt
         )
+        # the carriage's angle as the trace reports it
+        th_x = th_c if two_mass else th_m
+        if g_on:
+            if code == 0:
+                code, value, run, sat = guard_sample(
+                    gl, follow_on, run, sat, th_seen, w_seen, th_x, u, fh, w_ref - w_seen, dt
+                )
+                if code != 0:
+                    k_trip = k
+                    buf[:DELAY_RING] = 0.0
+            if code != 0:
+                u = 0.0
         # command delay and amplifier
         if flags & F_DELAY:
             u_app = buf[(k - n_delay) % DELAY_RING]
@@ -252,13 +273,15 @@ def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, r
         else:
             u_app = u
         cur = cur + ep[E_LAG_A] * (u_app - cur) if flags & F_LAG else u_app
+        if code != 0:
+            cur = 0.0
         # mechanics
-        x_c = (th_c if two_mass else th_m) * travel
+        x_c = th_x * travel
         f = effective_fp(fp, flags, ep, x_c, k * dt) if flags & (F_POSITION | F_DRIFT) else fp
         out[O_THETA_REF, j] = th_ref
         out[O_THETA, j] = th_seen
         out[O_OMEGA, j] = w_seen
-        out[O_THETA_C, j] = th_c if two_mass else th_m
+        out[O_THETA_C, j] = th_x
         out[O_THETA_M, j] = th_m
         out[O_OMEGA_M, j] = w_m
         if not two_mass:
@@ -310,3 +333,5 @@ def standin_block(k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, r
     xs[X_THETA_C], xs[X_OMEGA_C], xs[X_Z], xs[X_I], xs[X_OMEGA_F] = th_c, w_c, z, cur, w_f
     xs[X_INTEG], xs[X_FILT] = integ, filt
     rs[0], rs[1], rs[2] = ph_s, ph_c, started
+    if g_on:
+        guard[G_RUN], guard[G_SAT], guard[G_CODE], guard[G_K], guard[G_VALUE] = run, sat, code, k_trip, value

@@ -17,6 +17,7 @@ from core.network.model import PAPER_WEIGHTS
 from core.params import GAIN_SETS, NOMINAL_FRICTION, NOMINAL_RIG
 from core.reference import PAPER_REFERENCE, kernel_table
 from core.rig import plant_vector
+from core.trips import N_GUARD
 
 CHUNK_STEPS = 10_000
 """steps per run_block call inside a rig: 1 s simulated, 560 kB of samples (in cache)"""
@@ -30,6 +31,7 @@ def _one(n_steps, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab):
     rs = np.zeros(3)
     u_ref = np.zeros(CHUNK_STEPS)
     out = np.empty((7, CHUNK_STEPS))
+    guard = np.zeros(N_GUARD)  # off: a sweep scores its points, the trips are scanned after
     acc = 0.0
     k = 0
     while k < n_steps:
@@ -37,7 +39,7 @@ def _one(n_steps, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab):
         if m < CHUNK_STEPS:
             u_ref = np.zeros(m)
             out = np.empty((7, m))
-        run_block(k, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, 0, 0.0, u_ref, out)
+        run_block(k, x, cs, plant, fp, ckind, cp, W1, W2, rkind, rp, rtab, rs, 0, 0.0, u_ref, out, guard)
         for j in range(m):
             e = out[5, j] - out[1, j]
             acc += e * e
