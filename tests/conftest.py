@@ -1,10 +1,36 @@
+from stribeck.core.numba_cache import use_numba_cache_dir
+
+use_numba_cache_dir()  # before any compiled module is imported
+
+import inspect
 import tempfile
+from functools import cache
 from pathlib import Path
 
 import pytest
 from hypothesis import settings
 
-from core.experiments.table1 import table1
+from stribeck.core.experiments.table1 import table1
+
+SERVES = ("running_server", "served", '"serve"')
+"""what a test module names when it starts a real server (a uvicorn in-process or `stribeck serve`)"""
+
+
+@cache
+def _serves(module) -> bool:
+    return any(s in inspect.getsource(module) for s in SERVES)
+
+
+def pytest_collection_modifyitems(items):
+    """Each test marked by what it runs: ``browser`` (a real chromium), ``server`` (a real
+    server), else ``unit``; ``slow`` is marked by hand."""
+    for item in items:
+        if "browser" in item.fixturenames:
+            item.add_marker(pytest.mark.browser)
+        if "served" in item.fixturenames or _serves(item.module):
+            item.add_marker(pytest.mark.server)
+        elif "browser" not in item.fixturenames:
+            item.add_marker(pytest.mark.unit)
 
 
 @pytest.fixture(scope="session")
@@ -22,7 +48,7 @@ settings.load_profile("stribeck")
 def browser():
     """Debian's chromium, driven by Playwright, at 1400x900."""
     playwright = pytest.importorskip("playwright.sync_api")
-    from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS
+    from stribeck.bench.subprocess_server import CHROMIUM, CHROMIUM_ARGS
 
     if not Path(CHROMIUM).exists():
         pytest.fail("Debian's chromium is not installed (apt-get install chromium)")
@@ -43,7 +69,7 @@ def served(tmp_path):
     """A real server with the panel: (API base URL, panel URL, its folder)."""
     from serverutil import app_of, running_server
 
-    from server.subprocess_server import free_port
+    from stribeck.bench.subprocess_server import free_port
 
     with running_server(tmp_path, panel_port=free_port()) as (base, server):
         panel = app_of(server).state.panel

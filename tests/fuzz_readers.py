@@ -1,5 +1,5 @@
 """Fuzz of the recording readers: the interchange CSV (``read_csv``), the MCAP recording
-(``read_recording``, ``info``) and the diagnosis's loader (``core.diagnosis.data.load``), on
+(``read_recording``, ``info``) and the diagnosis's loader (``stribeck.core.diagnosis.data.load``), on
 files mutated from a corpus (``tests/data`` and recordings made here: a CSV, a finished
 MCAP, one closed in place after a cut).
 
@@ -26,16 +26,16 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from core.errors import DataError  # noqa: E402
+from stribeck.core.errors import DataError  # noqa: E402
 
 FUZZ_EXAMPLES = 2000
 
 
 def corpus() -> dict[str, bytes]:
     """name (its suffix picks the reader) -> bytes."""
-    from core.recording.csv_io import write_csv
-    from core.recording.mcap_io import TraceWriter, close_in_place
-    from core.trace import Trace
+    from stribeck.core.recording.csv_io import write_csv
+    from stribeck.core.recording.mcap_io import TraceWriter, close_in_place
+    from stribeck.core.trace import Trace
 
     out = {"golden.mcap": (ROOT / "tests" / "data" / "golden.mcap").read_bytes()}
     t = np.arange(400) * 1e-3
@@ -86,9 +86,9 @@ def mutate(data: bytes, ops) -> bytes:
 
 
 def readers(path: Path):
-    from core.diagnosis.data import load
-    from core.recording.csv_io import read_csv
-    from core.recording.mcap_io import info, read_recording
+    from stribeck.core.diagnosis.data import load
+    from stribeck.core.recording.csv_io import read_csv
+    from stribeck.core.recording.mcap_io import info, read_recording
 
     if path.suffix == ".csv":
         return (read_csv, load)

@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> None:
     from playwright.sync_api import sync_playwright
     from serverutil import app_of, running_server, wait_state
 
-    from server.subprocess_server import CHROMIUM, CHROMIUM_ARGS, free_port
+    from stribeck.bench.subprocess_server import CHROMIUM, CHROMIUM_ARGS, free_port
 
     tmp = Path(tempfile.mkdtemp())
     with running_server(tmp, panel_port=free_port()) as (base, server), sync_playwright() as p:

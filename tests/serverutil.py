@@ -9,8 +9,8 @@ import time
 
 import httpx
 
-from server.app import ServeConfig
-from server.main import make_server
+from stribeck.server.app import ServeConfig
+from stribeck.server.main import make_server
 
 
 def port_free(port: int) -> bool:
@@ -35,7 +35,7 @@ def running_server(tmp_path, **kw):
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
     if kw.get("panel_port") is not None:
-        from web.panel import make_panel
+        from stribeck.web.panel import make_panel
 
         kw.setdefault("panel", make_panel)
     cfg = ServeConfig(port=port, paramsets=tmp_path / "paramsets", recordings=tmp_path / "recordings", **kw)

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 from serverutil import running_server, wait_state
 
-from core.control import vectors as V
-from core.experiments.track import track
-from core.friction import Tustin
-from core.loop import ClosedLoop, LoopConfig
-from core.network.model import PAPER_WEIGHTS, make_weights
-from core.params import GAIN_SETS, NOMINAL_FRICTION, PAPER_W1, PAPER_W2, AdaptationSettings
-from core.reference import PAPER_REFERENCE, Constant, Sine
-from core.standin import Standin
-from core.standin.model import NO_NOISE
+from stribeck.core.control import vectors as V
+from stribeck.core.experiments.track import track
+from stribeck.core.friction import Tustin
+from stribeck.core.loop import ClosedLoop, LoopConfig
+from stribeck.core.network.model import PAPER_WEIGHTS, make_weights
+from stribeck.core.params import GAIN_SETS, NOMINAL_FRICTION, PAPER_W1, PAPER_W2, AdaptationSettings
+from stribeck.core.reference import PAPER_REFERENCE, Constant, Sine
+from stribeck.core.standin import Standin
+from stribeck.core.standin.model import NO_NOISE
 
 F = NOMINAL_FRICTION
 HEAVIER = Standin(

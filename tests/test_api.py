@@ -15,11 +15,11 @@ import pytest
 from serverutil import app_of, running_server, wait_state
 from websockets.sync.client import connect
 
-from core.control import PIDGains
-from core.loop import ClosedLoop, LoopConfig
-from core.params import GAIN_SETS
-from core.reference import Constant
-from core.trace import Trace
+from stribeck.core.control import PIDGains
+from stribeck.core.loop import ClosedLoop, LoopConfig
+from stribeck.core.params import GAIN_SETS
+from stribeck.core.reference import Constant
+from stribeck.core.trace import Trace
 
 
 @pytest.fixture
@@ -129,7 +129,7 @@ def test_command_during_track_changes_the_trajectory_from_that_block(srv):
 
 
 def test_rig_switches_live_between_nominal_and_a_stand_in(srv):
-    from core.standin import Standin, make_effect
+    from stribeck.core.standin import Standin, make_effect
 
     base, server = srv
     hub = app_of(server).state.hub
@@ -416,7 +416,7 @@ def test_frames_envelope_keeps_peaks(srv):
 def test_frames_carry_the_live_state_and_the_newest_finished_captures(srv):
     """A frame's state leaves out what only grows while one watches (the per-cycle RMS history,
     all but the newest FRAME_CAPTURES finished captures); GET /api/state keeps them all."""
-    from server.frames import FRAME_CAPTURES
+    from stribeck.server.frames import FRAME_CAPTURES
 
     base, _ = srv
     ids = []

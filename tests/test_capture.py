@@ -14,10 +14,10 @@ import pytest
 from mcapcheck import check_structure
 from serverutil import app_of, running_server, wait_state
 
-from core.recording.csv_io import read_csv
-from core.recording.mcap_io import info, read_recording, recover
-from core.trace import Trace
-from server.subprocess_server import serve_process
+from stribeck.bench.subprocess_server import serve_process
+from stribeck.core.recording.csv_io import read_csv
+from stribeck.core.recording.mcap_io import info, read_recording, recover
+from stribeck.core.trace import Trace
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = Path(__file__).parent / "data" / "golden.mcap"
@@ -255,7 +255,7 @@ def test_sigkill_during_capture_then_restart_recovers(tmp_path):
     path = next(rec_dir.glob("*.mcap"))
     check_structure(path)
     out = subprocess.run(
-        [sys.executable, "-m", "core.cli", "trace", "info", str(path), "--json"],
+        [sys.executable, "-m", "stribeck.cli", "trace", "info", str(path), "--json"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -278,7 +278,7 @@ def test_recover_keeps_complete_chunks(tmp_path):
 
 def test_trace_cli_info_and_export(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "core.cli", "trace", "info", str(GOLDEN)],
+        [sys.executable, "-m", "stribeck.cli", "trace", "info", str(GOLDEN)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -287,7 +287,7 @@ def test_trace_cli_info_and_export(tmp_path):
     assert "100 samples" in out and "/rig/state" in out
     csv = tmp_path / "g.csv"
     subprocess.run(
-        [sys.executable, "-m", "core.cli", "trace", "export", str(GOLDEN), "--csv", "--out", str(csv)],
+        [sys.executable, "-m", "stribeck.cli", "trace", "export", str(GOLDEN), "--csv", "--out", str(csv)],
         cwd=ROOT,
         check=True,
         capture_output=True,
@@ -297,6 +297,6 @@ def test_trace_cli_info_and_export(tmp_path):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"nope")
     p = subprocess.run(
-        [sys.executable, "-m", "core.cli", "trace", "info", str(bad)], cwd=ROOT, capture_output=True, text=True
+        [sys.executable, "-m", "stribeck.cli", "trace", "info", str(bad)], cwd=ROOT, capture_output=True, text=True
     )
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "not an MCAP" in p.stderr

@@ -9,7 +9,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def stribeck(*args, check=True):
-    p = subprocess.run([sys.executable, "-m", "core.cli", *args], capture_output=True, text=True, cwd=ROOT)
+    p = subprocess.run([sys.executable, "-m", "stribeck.cli", *args], capture_output=True, text=True, cwd=ROOT)
     if check:
         assert p.returncode == 0, p.stderr
     return p
@@ -76,8 +76,8 @@ def test_bench_quick_prints_figures_and_ratios():
 
 
 def test_record_writes_csv_and_mcap_that_name_no_effect_unless_labelled(tmp_path):
-    from core.recording.csv_io import read_csv
-    from core.recording.mcap_io import read_recording
+    from stribeck.core.recording.csv_io import read_csv
+    from stribeck.core.recording.mcap_io import read_recording
 
     out = tmp_path / "probe.csv"
     doc = json.loads(

@@ -10,19 +10,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.experiments.compare import ROWS, targets
-from core.experiments.informed import informed_from_diagnosis
-from core.experiments.tasks import make_task
-from core.experiments.track import track
-from core.names import CONTROLLERS
-from core.network.model import forward
-from core.params import GAIN_SETS, NOMINAL_RIG
+from stribeck.core.experiments.compare import ROWS, targets
+from stribeck.core.experiments.informed import informed_from_diagnosis
+from stribeck.core.experiments.tasks import make_task
+from stribeck.core.experiments.track import track
+from stribeck.core.names import CONTROLLERS
+from stribeck.core.network.model import forward
+from stribeck.core.params import GAIN_SETS, NOMINAL_RIG
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def stribeck(*args):
-    return subprocess.run([sys.executable, "-m", "core.cli", *args], capture_output=True, text=True, cwd=ROOT)
+    return subprocess.run([sys.executable, "-m", "stribeck.cli", *args], capture_output=True, text=True, cwd=ROOT)
 
 
 def test_compare_json_rows_and_figures(tmp_path):
@@ -199,10 +199,10 @@ def test_informed_feed_forward_reaches_the_nfl_command():
 def test_the_live_compensation_repeats_one_period_and_survives_its_json():
     """The server's nfl_informed: the compensation passes as JSON (the API, the loop process) and
     tracks a repeating table of one period of the reference, the feed-forward in it."""
-    from core.errors import ParameterError
-    from core.experiments.informed import Informed
-    from core.loop import ClosedLoop, LoopConfig
-    from core.reference import Constant
+    from stribeck.core.errors import ParameterError
+    from stribeck.core.experiments.informed import Informed
+    from stribeck.core.loop import ClosedLoop, LoopConfig
+    from stribeck.core.reference import Constant
 
     inf = informed_from_diagnosis(_diagnosis())
     back = Informed.from_json(json.loads(json.dumps(inf.to_json())))

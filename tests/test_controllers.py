@@ -4,15 +4,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from core.control import NFLGains, PIDGains, PIGains
-from core.control.clamp import clamp
-from core.control.nfl import nfl_step
-from core.control.open_loop import open_loop_step
-from core.control.pi import pi_step
-from core.control.pid import pid_step
-from core.errors import ParameterError
-from core.experiments.track import track
-from core.params import NOMINAL_RIG
+from stribeck.core.control import NFLGains, PIDGains, PIGains
+from stribeck.core.control.clamp import clamp
+from stribeck.core.control.nfl import nfl_step
+from stribeck.core.control.open_loop import open_loop_step
+from stribeck.core.control.pi import pi_step
+from stribeck.core.control.pid import pid_step
+from stribeck.core.errors import ParameterError
+from stribeck.core.experiments.track import track
+from stribeck.core.params import NOMINAL_RIG
 
 
 def test_pid_hand_checked():

@@ -17,9 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def cogging_csv(tmp_path_factory) -> Path:
-    from core.recording.csv_io import write_csv
-    from core.recording.record import record
-    from core.standin import Standin, make_effect
+    from stribeck.core.recording.csv_io import write_csv
+    from stribeck.core.recording.record import record
+    from stribeck.core.standin import Standin, make_effect
 
     tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
     path = tmp_path_factory.mktemp("rec") / "cogging.csv"
@@ -55,7 +55,7 @@ def test_a_job_runs_reports_progress_and_matches_the_command_line(srv, cogging_c
     assert seen == sorted(seen) and any(0 < p < 1 for p in seen), "progress rises"
     assert j["result"]["top_effect"] == "cogging"
     cli = subprocess.run(
-        [sys.executable, "-m", "core.cli", "diagnose", str(cogging_csv), "--json"],
+        [sys.executable, "-m", "stribeck.cli", "diagnose", str(cogging_csv), "--json"],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -124,7 +124,7 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
     import socket
     from urllib.parse import urlsplit
 
-    from server.app import UPLOAD_BODY_BYTES
+    from stribeck.server.app import UPLOAD_BODY_BYTES
 
     base = srv
     data = cogging_csv.read_bytes()
@@ -206,7 +206,7 @@ def test_a_finished_job_keeps_only_what_the_panel_draws():
     the metric, instead of megabytes of signals held per job in the server's heap."""
     import numpy as np
 
-    from core.diagnosis.worker import PLOT_POINTS, plot_series
+    from stribeck.core.diagnosis.worker import PLOT_POINTS, plot_series
 
     n = 71_133
     rng = np.random.default_rng(0)

@@ -12,17 +12,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.diagnosis import locate
-from core.diagnosis.benchmark import TUNING_SEED, plan, run_case, summarize
-from core.diagnosis.data import STANDSTILL_RPS, load, prepare
-from core.diagnosis.nominal import DATASHEET, fit_nominal, gap_ms
-from core.diagnosis.pipeline import diagnose
-from core.errors import DataError
-from core.recording.csv_io import write_csv
-from core.recording.record import record, write_recording
-from core.standin import Standin, make_effect
-from core.standin.scenarios import build_standin
-from core.trace import Trace
+from stribeck.core.diagnosis import locate
+from stribeck.core.diagnosis.benchmark import TUNING_SEED, plan, run_case, summarize
+from stribeck.core.diagnosis.data import STANDSTILL_RPS, load, prepare
+from stribeck.core.diagnosis.nominal import DATASHEET, fit_nominal, gap_ms
+from stribeck.core.diagnosis.pipeline import diagnose
+from stribeck.core.errors import DataError
+from stribeck.core.recording.csv_io import write_csv
+from stribeck.core.recording.record import record, write_recording
+from stribeck.core.standin import Standin, make_effect
+from stribeck.core.standin.scenarios import build_standin
+from stribeck.core.trace import Trace
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 11  # not the tuning seed
@@ -137,7 +137,7 @@ def test_the_shared_base_scan_fits_what_the_joined_designs_fit(null_probe):
     """_scan_extra (the base's residuals, never the joined designs) against the least squares
     on [base, extra] for every grid point: the same grid point chosen, the same fit, also with a
     column that is zero on every fitting row (a bump off the stroke) and with no base at all."""
-    from core.diagnosis.candidates import Channel, _scan, _scan_extra, base_design, u_channel
+    from stribeck.core.diagnosis.candidates import Channel, _scan, _scan_extra, base_design, u_channel
 
     rec = prepare(null_probe)
     nom = fit_nominal(rec, rec.fit)
@@ -171,8 +171,8 @@ def test_the_contact_model_follows_the_carriage_behind_a_gear_play():
     and passes the torque the motor's equation needs; with no play it is a stiff string."""
     import math
 
-    from core.diagnosis import candidates as C
-    from core.standin.model import BACKLASH_CONTACT_HZ, NO_NOISE
+    from stribeck.core.diagnosis import candidates as C
+    from stribeck.core.standin.model import BACKLASH_CONTACT_HZ, NO_NOISE
 
     gap = 0.02
     sd = build_standin(None, (make_effect("backlash", gap_rev=gap),), seed=SEED)
@@ -218,8 +218,8 @@ def test_a_drift_beside_a_gear_play_is_found_second_with_its_fall():
 
 
 def test_a_rising_viscous_friction_is_no_drift_from_a_cold_start():
-    from core.diagnosis.candidates import Fitted
-    from core.diagnosis.pipeline import DRIFT_SECOND_FLOORS, _drift_beside
+    from stribeck.core.diagnosis.candidates import Fitted
+    from stribeck.core.diagnosis.pipeline import DRIFT_SECOND_FLOORS, _drift_beside
 
     def drift(fall):
         return Fitted("thermal_drift", "u", {"fall_per_min": fall}, 2, 1.0, 0.5, np.zeros(1))
@@ -246,7 +246,7 @@ def _write(path: Path, text: str) -> Path:
 
 
 def stribeck(*args):
-    return subprocess.run([sys.executable, "-m", "core.cli", *args], capture_output=True, text=True, cwd=ROOT)
+    return subprocess.run([sys.executable, "-m", "stribeck.cli", *args], capture_output=True, text=True, cwd=ROOT)
 
 
 def test_bad_recordings_get_a_clear_message_and_exit_2(tmp_path, null_probe):
@@ -322,7 +322,7 @@ def test_withheld_effect_benchmark_small_seeded_run():
 def test_the_shortest_recording_is_counted_in_samples():
     """5 s at 10 kHz is 50 000 samples, t = 0 ... 4.9999 s: accepted; one sample fewer
     than 5 s by more than a sample is refused, and the message counts the same way."""
-    from core.diagnosis.data import MIN_DURATION_S
+    from stribeck.core.diagnosis.data import MIN_DURATION_S
 
     def trace(n, rate):
         t = np.arange(n) / rate

@@ -12,15 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.diagnosis.data import prepare
-from core.diagnosis.nominal import fit_nominal
-from core.diagnosis.remainder import fit_remainder
-from core.diagnosis.verdict import plausibility
-from core.errors import ParameterError
-from core.recording.record import record
-from core.standin import CATALOGUE, make_effect
-from core.standin.outside import OUTSIDE, DrumRipple, QuadraticDrag, StrokeForce
-from core.standin.scenarios import build_standin
+from stribeck.core.diagnosis.data import prepare
+from stribeck.core.diagnosis.nominal import fit_nominal
+from stribeck.core.diagnosis.remainder import fit_remainder
+from stribeck.core.diagnosis.verdict import plausibility
+from stribeck.core.errors import ParameterError
+from stribeck.core.recording.record import record
+from stribeck.core.standin import CATALOGUE, make_effect
+from stribeck.core.standin.outside import OUTSIDE, DrumRipple, QuadraticDrag, StrokeForce
+from stribeck.core.standin.scenarios import build_standin
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 11  # not the tuning seed
@@ -64,9 +64,9 @@ def test_core_diagnosis_never_imports_the_outside_effects():
     mods = [p.stem for p in (ROOT / "core" / "diagnosis").glob("*.py") if p.stem not in ("benchmark", "__init__")]
     code = (
         "import sys\n"
-        + "".join(f"import core.diagnosis.{m}\n" for m in mods)
-        + "import core.standin, core.standin.model\n"
-        + "print('core.standin.outside' in sys.modules)"
+        + "".join(f"import stribeck.core.diagnosis.{m}\n" for m in mods)
+        + "import stribeck.core.standin, stribeck.core.standin.model\n"
+        + "print('stribeck.core.standin.outside' in sys.modules)"
     )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert p.returncode == 0, p.stderr[-800:]
@@ -119,7 +119,7 @@ def test_refit_plausibility_flags_a_refit_that_absorbed_a_drag_not_a_null(null_r
 
 @pytest.fixture(scope="module")
 def drag_doc(drag_probe):
-    from core.diagnosis.pipeline import diagnose
+    from stribeck.core.diagnosis.pipeline import diagnose
 
     return diagnose(drag_probe, closed_loop=False)
 
@@ -138,8 +138,8 @@ def test_diagnosis_says_a_drag_is_not_in_the_catalogue(drag_doc):
 
 
 def test_report_and_panel_show_the_verdict_first(drag_doc, tmp_path):
-    from core.diagnosis.report import format_diagnosis, write_report
-    from web.diagnose import summary_html
+    from stribeck.core.diagnosis.report import format_diagnosis, write_report
+    from stribeck.web.diagnose import summary_html
 
     text = format_diagnosis(drag_doc)
     assert text.splitlines()[0] == f"verdict: {drag_doc['verdict']['text']}"
@@ -150,8 +150,8 @@ def test_report_and_panel_show_the_verdict_first(drag_doc, tmp_path):
 
 
 def test_an_effect_that_grows_the_common_gap_is_not_found():
-    from core.diagnosis.candidates import Fitted
-    from core.diagnosis.pipeline import _top
+    from stribeck.core.diagnosis.candidates import Fitted
+    from stribeck.core.diagnosis.pipeline import _top
 
     def entry(name, score, shrink):
         f = Fitted(name, "x", {}, 1, 1.0, 0.1, np.zeros(3))
@@ -179,8 +179,8 @@ def test_candidates_are_scored_against_a_refit_held_to_the_tolerances_too(drag_d
 
 
 def test_against_the_held_refit_the_effect_there_closes_its_gap():
-    from core.diagnosis.candidates import CANDIDATES
-    from core.diagnosis.verdict import held_refit, held_scores
+    from stribeck.core.diagnosis.candidates import CANDIDATES
+    from stribeck.core.diagnosis.verdict import held_refit, held_scores
 
     e = make_effect("direction_asymmetry", ratio=0.2)
     rec = prepare(record("gap-probe", build_standin(None, (e,), seed=SEED), seed=SEED))

@@ -3,11 +3,11 @@ import itertools
 import numpy as np
 import pytest
 
-from core.errors import DataError
-from core.experiments.identify import identify
-from core.experiments.train import train
-from core.network.model import forward
-from core.params import NOMINAL_FRICTION, NOMINAL_RIG
+from stribeck.core.errors import DataError
+from stribeck.core.experiments.identify import identify
+from stribeck.core.experiments.train import train
+from stribeck.core.network.model import forward
+from stribeck.core.params import NOMINAL_FRICTION, NOMINAL_RIG
 
 F_C = NOMINAL_FRICTION.F_C_A
 REFERENCE = {("sim", "pid"): 4.87, ("sim", "nfl_paper"): 0.76, ("exp", "pid"): 6.24, ("exp", "nfl_paper"): 1.94}
@@ -70,7 +70,7 @@ def test_a_cycle_accumulator_that_keeps_the_latest_still_counts_every_cycle():
     """The live loop's accumulator (``keep``) holds only its latest cycles (at max speed it
     closes hundreds a second, for as long as the server runs); its count and mean still cover
     every cycle, equal to those of one that keeps them all."""
-    from core.experiments.cycles import CycleRms
+    from stribeck.core.experiments.cycles import CycleRms
 
     rng = np.random.default_rng(0)
     t = np.arange(200_000) * 1e-3  # 200 s of 1 s cycles, fed in blocks
@@ -89,7 +89,7 @@ def test_a_cycle_accumulator_fed_in_blocks_of_any_size_scores_each_cycle_as_a_wh
     """Blocks inside one cycle take a shortcut (the first and last sample's cycle); blocks of
     random sizes, most inside a cycle and some across one or more boundaries, give each
     cycle's RMS over its own samples and every boundary's position."""
-    from core.experiments.cycles import EDGE, CycleRms
+    from stribeck.core.experiments.cycles import EDGE, CycleRms
 
     rng = np.random.default_rng(1)
     t = np.arange(30_000) * 1e-3

@@ -5,10 +5,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from core.errors import ParameterError
-from core.friction import CoulombViscous, Tustin
-from core.params import NOMINAL_FRICTION
-from core.rig import friction_A
+from stribeck.core.errors import ParameterError
+from stribeck.core.friction import CoulombViscous, Tustin
+from stribeck.core.params import NOMINAL_FRICTION
+from stribeck.core.rig import friction_A
 
 F = NOMINAL_FRICTION
 speeds = st.floats(min_value=1e-9, max_value=100.0, allow_nan=False)

@@ -10,7 +10,7 @@ def test_the_corpus_reads(tmp_path):
         path = tmp_path / name
         path.write_bytes(data)
         check(path)  # (a DataError would pass check: make sure each really reads)
-        from core.diagnosis.data import load
+        from stribeck.core.diagnosis.data import load
 
         assert len(load(path)["t"]) > 0, name
 

@@ -1,12 +1,12 @@
 """The package's layers: no import cycles (counting imports inside functions too), core
-imports neither server nor web (but for ``core.cli``, the entry point that composes them),
-and the server does not import the panel: the entry point hands it in."""
+imports neither server nor web, and the server does not import the panel: ``stribeck.cli``,
+the entry point, composes them and hands the panel to the server."""
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("core", "server", "web")
+PACKAGES = ("stribeck",)
 
 
 def _module(path: Path) -> str:
@@ -56,7 +56,11 @@ def test_no_import_cycles():
 def test_layers():
     graph = import_graph()
     for m, ns in graph.items():
-        if m.startswith("core") and m != "core.cli":  # the command line is the entry point: it composes all three
-            assert not [n for n in ns if n.startswith(("server", "web"))], m
-        if m.startswith("server"):
-            assert not [n for n in ns if n.startswith("web")], f"{m} imports the panel"
+        if m.startswith("stribeck.core"):
+            assert not [n for n in ns if n.startswith(("stribeck.server", "stribeck.web", "stribeck.cli"))], m
+        if m.startswith("stribeck.server"):
+            assert not [n for n in ns if n.startswith(("stribeck.web", "stribeck.cli"))], f"{m} imports the panel"
+        if not m.startswith(("stribeck.bench", "stribeck.cli")):
+            assert not [n for n in ns if n.startswith("stribeck.bench")], f"{m} imports the instruments"
+        if m.startswith("stribeck.web"):
+            assert not [n for n in ns if n.startswith("stribeck.cli")], m

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from serverutil import running_server, wait_state
 
-from core.control import vectors as V
-from core.experiments.presliding import lugre_gains, presliding_test, static_curve
-from core.experiments.track import track
-from core.loop import ClosedLoop, LoopConfig
-from core.params import GAIN_SETS, NOMINAL_FRICTION
-from core.standin import kernel as K
-from core.standin import make_effect
-from core.standin.scenarios import build_standin
+from stribeck.core.control import vectors as V
+from stribeck.core.experiments.presliding import lugre_gains, presliding_test, static_curve
+from stribeck.core.experiments.track import track
+from stribeck.core.loop import ClosedLoop, LoopConfig
+from stribeck.core.params import GAIN_SETS, NOMINAL_FRICTION
+from stribeck.core.standin import kernel as K
+from stribeck.core.standin import make_effect
+from stribeck.core.standin.scenarios import build_standin
 
 BRISTLES = build_standin(None, (make_effect("dynamic_friction", sigma0_A_per_rev=60.0),), spread=False, noise=False)
 

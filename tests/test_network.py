@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from core.errors import DataError, ParameterError
-from core.experiments.identify import speeds
-from core.network.lm import TrainingData, train_lm
-from core.network.model import (
+from stribeck.core.errors import DataError, ParameterError
+from stribeck.core.experiments.identify import speeds
+from stribeck.core.network.lm import TrainingData, train_lm
+from stribeck.core.network.model import (
     PAPER_WEIGHTS,
     f_hat,
     forward,
@@ -18,7 +18,7 @@ from core.network.model import (
     to_free,
     torch_module,
 )
-from core.params import NOMINAL_FRICTION, NOMINAL_RIG
+from stribeck.core.params import NOMINAL_FRICTION, NOMINAL_RIG
 
 F_C = NOMINAL_FRICTION.F_C_A
 

@@ -6,7 +6,7 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 
-from web.numbers import fmt_number, read_number
+from stribeck.web.numbers import fmt_number, read_number
 
 
 @given(st.floats(allow_nan=False, allow_infinity=False))

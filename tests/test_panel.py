@@ -102,7 +102,7 @@ def test_capture_from_the_page_downloads_and_views(browser, served):
     assert dl.value.suggested_filename == name
     from mcapcheck import check_structure
 
-    from core.recording.mcap_io import read_recording
+    from stribeck.core.recording.mcap_io import read_recording
 
     check_structure(saved)
     assert len(read_recording(saved).trace) == 5000
@@ -169,7 +169,7 @@ def test_rig_is_switched_from_the_page(browser, served):
 
 
 def test_diagnose_upload_names_are_made_safe():
-    from core.recording.store import safe_upload_name
+    from stribeck.core.recording.store import safe_upload_name
 
     assert safe_upload_name("gap probe (1).csv") == "gapprobe1.csv"
     assert safe_upload_name("Run_2.CSV") == "Run_2.csv"
@@ -179,9 +179,9 @@ def test_diagnose_upload_names_are_made_safe():
 
 
 def _stand_in_recording(folder: Path) -> bytes:
-    from core.recording.csv_io import write_csv
-    from core.recording.record import record
-    from core.standin import Standin, make_effect
+    from stribeck.core.recording.csv_io import write_csv
+    from stribeck.core.recording.record import record
+    from stribeck.core.standin import Standin, make_effect
 
     tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
     folder.mkdir(parents=True, exist_ok=True)

@@ -5,9 +5,9 @@ tab's comparison follows a Load."""
 import httpx
 from pagekit import T, open_page, until
 
-from core.network.model import PAPER_WEIGHTS
-from core.params import GAIN_SETS
-from web.gains import SLIDER_MAX
+from stribeck.core.network.model import PAPER_WEIGHTS
+from stribeck.core.params import GAIN_SETS
+from stribeck.web.gains import SLIDER_MAX
 
 
 def params(base: str) -> dict:

@@ -189,8 +189,8 @@ def test_two_quick_weight_edits_from_two_pages_both_land(browser, served):
 def test_a_browser_beyond_max_browsers_is_told_and_gets_in_when_one_leaves(browser, tmp_path):
     from serverutil import app_of, running_server
 
-    from server.subprocess_server import free_port
-    from web.browsers import refusal_reason
+    from stribeck.bench.subprocess_server import free_port
+    from stribeck.web.browsers import refusal_reason
 
     with running_server(tmp_path, panel_port=free_port(), max_browsers=1) as (_, server):
         url = f"http://127.0.0.1:{app_of(server).state.panel.port}"

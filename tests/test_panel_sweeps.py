@@ -8,7 +8,7 @@ import httpx
 from pagekit import T, open_page, until
 from serverutil import app_of, running_server
 
-from server.subprocess_server import free_port
+from stribeck.bench.subprocess_server import free_port
 
 
 def _nice(pid: int) -> set[int]:

@@ -11,8 +11,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pagekit import T, gain_box, open_page, until
 
-from server.commands import U_REF_LIMIT_A, W2_LIMIT
-from web.numbers import read_number
+from stribeck.server.commands import U_REF_LIMIT_A, W2_LIMIT
+from stribeck.web.numbers import read_number
 
 HOW = st.sampled_from(["keys80", "keys10", "paste"])
 FIELD = "xpath=//label[normalize-space()='{}']/following::input[not(@type='hidden')][1]"
@@ -23,7 +23,7 @@ def rig(browser, tmp_path_factory):
     """One server and one page for the module's examples: (API base URL, page)."""
     from serverutil import app_of, running_server
 
-    from server.subprocess_server import free_port
+    from stribeck.bench.subprocess_server import free_port
 
     with running_server(tmp_path_factory.mktemp("typed"), panel_port=free_port()) as (base, server):
         page = open_page(browser, f"http://127.0.0.1:{app_of(server).state.panel.port}")

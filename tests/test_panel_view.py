@@ -7,7 +7,7 @@ from pagekit import T, open_page, until
 from serverutil import wait_state
 
 SAFETY = "[data-dock-leaf]:has([data-panel='safety'])"
-"""the safety panel (web.safety) in viser's dock"""
+"""the safety panel (stribeck.web.safety) in viser's dock"""
 BANDS_JS = """() => Object.values(window.__viserTestpoints.uplots)
   .filter(({chart}) => chart.series.at(-1).label === 'tripped')
   .map(({chart}) => Math.max(...chart.data.at(-1)))"""

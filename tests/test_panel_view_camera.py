@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from web.camera import CameraFraming, project
+from stribeck.web.camera import CameraFraming, project
 
 CANVASES = [(170, 720), (290, 900), (810, 1080), (1000, 300)]
 """canvas width, height [px]: 1280x720, 1400x900, 1920x1080 less both panels, and a wide one"""

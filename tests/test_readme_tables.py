@@ -5,8 +5,8 @@ route of the API appears in the endpoint table of docs/api.md."""
 import re
 from pathlib import Path
 
-from core.cli import build_parser
-from server.app import ServeConfig, create_app
+from stribeck.cli import build_parser
+from stribeck.server.app import ServeConfig, create_app
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

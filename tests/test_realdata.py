@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.diagnosis import realdata as rd
-from core.errors import DataError
+from stribeck.core.diagnosis import realdata as rd
+from stribeck.core.errors import DataError
 
 REAL = Path(os.environ.get("STRIBECK_REAL_DATA") or Path(__file__).resolve().parents[1].parent / "shared/data/real")
 EST = REAL / "emps" / "emps_estimation_1kHz.csv"
@@ -152,7 +152,7 @@ def test_hsm150_on_the_command_line_reads_as_text_and_writes_its_report(tmp_path
 
     def run(*args):
         return subprocess.run(
-            [sys.executable, "-m", "core.cli", "diagnose", str(REAL / "hsm150"), "--adapter", "hsm150", *args],
+            [sys.executable, "-m", "stribeck.cli", "diagnose", str(REAL / "hsm150"), "--adapter", "hsm150", *args],
             capture_output=True,
             text=True,
             check=True,

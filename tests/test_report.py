@@ -26,7 +26,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 def diagnose(*args) -> dict:
     p = subprocess.run(
-        [sys.executable, "-m", "core.cli", "diagnose", *map(str, args), "--json"],
+        [sys.executable, "-m", "stribeck.cli", "diagnose", *map(str, args), "--json"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -38,9 +38,9 @@ def diagnose(*args) -> dict:
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    from core.recording.csv_io import write_csv
-    from core.recording.record import record
-    from core.standin import Standin, make_effect
+    from stribeck.core.recording.csv_io import write_csv
+    from stribeck.core.recording.record import record
+    from stribeck.core.standin import Standin, make_effect
 
     tmp = tmp_path_factory.mktemp("report")
     tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)

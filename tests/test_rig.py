@@ -6,10 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from core.friction import CoulombViscous
-from core.loop import ClosedLoop, LoopConfig
-from core.params import GAIN_SETS, NOMINAL_FRICTION, NOMINAL_RIG
-from core.rig import plant_vector, rig_step
+from stribeck.core.friction import CoulombViscous
+from stribeck.core.loop import ClosedLoop, LoopConfig
+from stribeck.core.params import GAIN_SETS, NOMINAL_FRICTION, NOMINAL_RIG
+from stribeck.core.rig import plant_vector, rig_step
 
 PLANT = plant_vector(NOMINAL_RIG)
 FP = NOMINAL_FRICTION.kernel_params()

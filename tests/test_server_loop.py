@@ -17,10 +17,10 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 from serverutil import port_free, running_server, wait_state
 
-from core.errors import ParameterError
-from server.commands import WsMessage
-from server.hub import Hub
-from server.live import LiveSettings, apply_patch
+from stribeck.core.errors import ParameterError
+from stribeck.server.commands import WsMessage
+from stribeck.server.hub import Hub
+from stribeck.server.live import LiveSettings, apply_patch
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -150,7 +150,17 @@ def test_sigterm_shuts_down_and_frees_the_ports(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     p = subprocess.Popen(
-        [sys.executable, "-m", "core.cli", "serve", "--no-panel", "--port", str(port), "--paramsets", str(tmp_path)],
+        [
+            sys.executable,
+            "-m",
+            "stribeck.cli",
+            "serve",
+            "--no-panel",
+            "--port",
+            str(port),
+            "--paramsets",
+            str(tmp_path),
+        ],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -251,7 +261,7 @@ def test_a_long_catch_up_after_a_steal_counts_as_near_it():
 def test_a_reader_far_behind_gets_the_newest_blocks_and_a_count_of_the_rest():
     """Hub.since with ``newest``: the blocks a reader fell behind by are counted as lost, not
     handed out (its work per frame stays bounded), and none is given twice."""
-    from core.trace import Trace
+    from stribeck.core.trace import Trace
 
     hub = Hub(max_blocks=100)
     for k in range(150):

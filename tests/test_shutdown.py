@@ -15,8 +15,8 @@ import httpx
 import pytest
 from serverutil import wait_state
 
-from server import procstat
-from server.subprocess_server import free_port
+from stribeck.bench.subprocess_server import free_port
+from stribeck.server import procstat
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,7 +42,7 @@ def _stopped_clean(rc: int, log: Path, pids: list[int]) -> None:
 
 def _serve(folder: Path, log: Path) -> tuple[subprocess.Popen, str]:
     port = free_port()
-    cmd = [sys.executable, "-m", "core.cli", "serve", "--no-panel", "--port", str(port)]
+    cmd = [sys.executable, "-m", "stribeck.cli", "serve", "--no-panel", "--port", str(port)]
     cmd += ["--recordings", str(folder / "recordings"), "--paramsets", str(folder / "paramsets")]
     with log.open("w") as err:  # the child keeps its own copy of the descriptor
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
@@ -89,7 +89,7 @@ def test_a_stop_is_clean(tmp_path, how):
     _stopped_clean(rc, log, pids)
     rec = tmp_path / "recordings"
     assert not list(rec.glob("*.part")), "the open capture was closed readable at the stop"
-    from core.recording.mcap_io import read_recording
+    from stribeck.core.recording.mcap_io import read_recording
 
     for path in rec.glob("*.mcap"):
         read_recording(path)
@@ -98,9 +98,9 @@ def test_a_stop_is_clean(tmp_path, how):
 def test_a_killed_server_takes_its_helpers_with_it(tmp_path):
     """SIGKILL leaves the server no time to stop anything: the loop process, the capture writer
     and a running diagnosis's worker end by PR_SET_PDEATHSIG, not by the server's care."""
-    from core.recording.csv_io import write_csv
-    from core.recording.record import record
-    from core.standin import Standin, make_effect
+    from stribeck.core.recording.csv_io import write_csv
+    from stribeck.core.recording.record import record
+    from stribeck.core.standin import Standin, make_effect
 
     (tmp_path / "recordings").mkdir()
     tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
@@ -130,9 +130,9 @@ def test_a_stop_during_a_diagnosis_leaks_nothing(tmp_path):
     """SIGTERM while a diagnosis job runs: the worker goes with the server, and nothing it
     made is left with the resource tracker (its progress bars' lock was a multiprocessing one,
     reported as a leaked semaphore at every such stop)."""
-    from core.recording.csv_io import write_csv
-    from core.recording.record import record
-    from core.standin import Standin, make_effect
+    from stribeck.core.recording.csv_io import write_csv
+    from stribeck.core.recording.record import record
+    from stribeck.core.standin import Standin, make_effect
 
     tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
     (tmp_path / "recordings").mkdir()
@@ -160,8 +160,8 @@ def test_a_traced_server_says_where_its_memory_grew(tmp_path):
     """A first SIGUSR2 (the soak's --trace-memory) starts tracemalloc, a second writes what was
     allocated since and is still held, with the traced total; the server serves on and stops
     clean."""
-    from server.soak import _memory_growth
-    from server.subprocess_server import serve_process
+    from stribeck.bench.soak import _memory_growth
+    from stribeck.bench.subprocess_server import serve_process
 
     with serve_process(folder=tmp_path) as srv:
         os.kill(srv.proc.pid, signal.SIGUSR2)

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from core.errors import ParameterError
-from core.experiments.protocols import GAP_PROBE
-from core.loop import ClosedLoop, LoopConfig
-from core.params import NOMINAL_FRICTION, NOMINAL_RIG
-from core.recording.record import record
-from core.standin import CATALOGUE, Standin, make_effect, parse_effect
-from core.standin import kernel as K
-from core.standin.scenarios import build_standin, load_scenario, scenario_names
+from stribeck.core.errors import ParameterError
+from stribeck.core.experiments.protocols import GAP_PROBE
+from stribeck.core.loop import ClosedLoop, LoopConfig
+from stribeck.core.params import NOMINAL_FRICTION, NOMINAL_RIG
+from stribeck.core.recording.record import record
+from stribeck.core.standin import CATALOGUE, Standin, make_effect, parse_effect
+from stribeck.core.standin import kernel as K
+from stribeck.core.standin.scenarios import build_standin, load_scenario, scenario_names
 
 J = NOMINAL_RIG.J_prime_A_per_rps2
 TRAVEL = NOMINAL_RIG.travel_m_per_rev

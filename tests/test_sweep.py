@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from core.errors import ParameterError
-from core.sweep.engine import run_sweep
-from core.sweep.spec import parse_spec
-from core.sweep.store import read_dataset
-from core.sweep.tasks import MALLOC_ENV, THREAD_ENV
+from stribeck.core.errors import ParameterError
+from stribeck.core.sweep.engine import run_sweep
+from stribeck.core.sweep.spec import parse_spec
+from stribeck.core.sweep.store import read_dataset
+from stribeck.core.sweep.tasks import MALLOC_ENV, THREAD_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 DASK = str(Path(sys.executable).with_name("dask"))
@@ -25,7 +25,7 @@ DASK = str(Path(sys.executable).with_name("dask"))
 
 def stribeck(*args, check=True, timeout=120):
     p = subprocess.run(
-        [sys.executable, "-m", "core.cli", *args], capture_output=True, text=True, cwd=ROOT, timeout=timeout
+        [sys.executable, "-m", "stribeck.cli", *args], capture_output=True, text=True, cwd=ROOT, timeout=timeout
     )
     if check:
         assert p.returncode == 0, p.stderr
@@ -120,7 +120,7 @@ def test_killed_worker_mid_sweep_still_every_row(tmp_path):
     out = tmp_path / "r.parquet"
     with dask_cluster(tmp_path, workers=2) as (address, ws):
         p = subprocess.Popen(
-            [sys.executable, "-m", "core.cli", "sweep", str(spec), "--scheduler", address, "--out", str(out),
+            [sys.executable, "-m", "stribeck.cli", "sweep", str(spec), "--scheduler", address, "--out", str(out),
              "--batch", "1", "--json"],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
@@ -144,7 +144,19 @@ def test_killed_worker_mid_sweep_still_every_row(tmp_path):
 
 def test_resume_after_interrupted_run_writes_only_missing_rows(example, sequential, tmp_path, cluster):
     out = tmp_path / "r.parquet"
-    cmd = [sys.executable, "-m", "core.cli", "sweep", str(example), "--workers", "0", "--batch", "2", "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "stribeck.cli",
+        "sweep",
+        str(example),
+        "--workers",
+        "0",
+        "--batch",
+        "2",
+        "--out",
+        str(out),
+    ]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     while len(list(out.glob("part-*.parquet"))) < 2 and time.monotonic() < deadline:
@@ -275,9 +287,9 @@ def test_gap_benchmark_cases_on_the_engine_equal_the_sequential_run(cluster):
     diagnosis takes 10 s on a quiet machine; the README reports a 20-case comparison)."""
     from distributed import Client
 
-    from core.diagnosis.benchmark import plan, run_case, summarize
-    from core.sweep.gap import run_cases
-    from core.sweep.tasks import pin_threads
+    from stribeck.core.diagnosis.benchmark import plan, run_case, summarize
+    from stribeck.core.sweep.gap import run_cases
+    from stribeck.core.sweep.tasks import pin_threads
 
     todo = [c for c in plan(11, 1) if c["kind"] == "single" and c["protocol"] == "gap-probe"][:1]
     pin_threads()

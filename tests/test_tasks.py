@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from core.errors import ParameterError
-from core.experiments.tasks import TASKS, make_task, plant_changes, with_payload
-from core.experiments.track import track
-from core.reference import Table
-from core.standin import Standin, make_effect
+from stribeck.core.errors import ParameterError
+from stribeck.core.experiments.tasks import TASKS, make_task, plant_changes, with_payload
+from stribeck.core.experiments.track import track
+from stribeck.core.reference import Table
+from stribeck.core.standin import Standin, make_effect
 
 
 def _cycle(task, cycles=1, n=20001):

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.trips import scan_block
+from stribeck.core.trips import scan_block
 
 
 def run_length(flags, carry):

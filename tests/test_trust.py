@@ -14,18 +14,27 @@ import numpy as np
 import pytest
 from serverutil import running_server, wait_state
 
-from core.errors import ParameterError
-from core.loop import ClosedLoop, LoopConfig, run_block
-from core.params import NOMINAL_RIG, TRIP_LIMITS, IdentifyPlan
-from core.reference import PAPER_REFERENCE, Constant
-from core.trace import Trace
-from core.trips import G_CODE, G_K, G_ON, G_RUN, N_GUARD, TRACK_START_MARGIN_M, TRIP_OVERSPEED, track_start_zone_m
-from core.warmup import live_kernels
-from server import commands as cm
-from server import loop_thread as LT
-from server.hub import Hub
-from server.live import LiveSettings, apply_patch
-from server.loop_thread import CommandError, LoopThread
+from stribeck.core.errors import ParameterError
+from stribeck.core.loop import ClosedLoop, LoopConfig, run_block
+from stribeck.core.params import NOMINAL_RIG, TRIP_LIMITS, IdentifyPlan
+from stribeck.core.reference import PAPER_REFERENCE, Constant
+from stribeck.core.trace import Trace
+from stribeck.core.trips import (
+    G_CODE,
+    G_K,
+    G_ON,
+    G_RUN,
+    N_GUARD,
+    TRACK_START_MARGIN_M,
+    TRIP_OVERSPEED,
+    track_start_zone_m,
+)
+from stribeck.core.warmup import live_kernels
+from stribeck.server import commands as cm
+from stribeck.server import loop_thread as LT
+from stribeck.server.hub import Hub
+from stribeck.server.live import LiveSettings, apply_patch
+from stribeck.server.loop_thread import CommandError, LoopThread
 
 DT = NOMINAL_RIG.dt_s
 

@@ -4,10 +4,10 @@ RMS per cycle matches the tracking experiment's, a recording without the signals
 import numpy as np
 import pytest
 
-from core.experiments.track import track
-from core.recording.mcap_io import TraceWriter
-from core.recording.view import view
-from core.reference import PAPER_REFERENCE
+from stribeck.core.experiments.track import track
+from stribeck.core.recording.mcap_io import TraceWriter
+from stribeck.core.recording.view import view
+from stribeck.core.reference import PAPER_REFERENCE
 
 
 def _write(path, tr, signals, start_s, length_s, trigger="immediate", reference=None):

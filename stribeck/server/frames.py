@@ -1,0 +1,102 @@
+"""Websocket frames: the signals of the blocks since the last frame, decimated to a min/max
+envelope so that no peak is lost, with the state snapshot.
+
+Each block's envelope is computed once (:class:`EnvelopeCache`, used from the event loop
+thread only) and shared by all clients; a frame merges the envelopes of its blocks.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+import orjson
+
+from stribeck.core.trace import Trace
+from stribeck.server.capture import FINISHED
+
+FRAME_SIGNALS = ("omega", "omega_ref", "error", "u", "friction_hat", "x", "theta")
+BUCKETS_PER_BLOCK = 10
+MAX_POINTS = 240
+"""most envelope points per signal in one frame"""
+FRAME_CAPTURES = 5
+"""finished captures a frame's state lists (the newest; those still running are always there)"""
+
+
+def frame_state(st: dict) -> dict:
+    """The state as a websocket frame carries it: what changes while one watches. Left out are
+    the per-cycle RMS history (``cycle_rms_history_rps``, up to 200 cycles) and all but the newest
+    FRAME_CAPTURES finished captures (the engine keeps 50): ``GET /api/state`` has both. With them,
+    a frame's state grew from 4 to 32 kB over the first ten minutes of a soak (a capture every
+    10 s, a cycle every 2.5 s), sent 30 times a second to every client."""
+    caps = st.get("captures") or []
+    keep = {c["id"] for c in caps if c["state"] in FINISHED}
+    keep = set(sorted(keep)[-FRAME_CAPTURES:])
+    out = {k: v for k, v in st.items() if k != "cycle_rms_history_rps"}
+    out["captures"] = [c for c in caps if c["state"] not in FINISHED or c["id"] in keep]
+    return out
+
+
+def envelope(t: np.ndarray, signals: dict[str, np.ndarray], n_buckets: int) -> dict:
+    """Cut the samples into ``n_buckets`` runs: start time, min and max of each run."""
+    n = t.size
+    edges = np.linspace(0, n, min(n_buckets, n) + 1).astype(np.int64)[:-1]
+    out = {"t": t[edges]}
+    for k, v in signals.items():
+        out[k] = (np.minimum.reduceat(v, edges), np.maximum.reduceat(v, edges))
+    return out
+
+
+def merge(envs: list[dict], max_points: int) -> dict:
+    """(arrays stay numpy: the frame is serialised by orjson, which writes them directly)"""
+    """Concatenate envelopes and, if there are too many points, envelope them again."""
+    t = np.concatenate([e["t"] for e in envs])
+    names = [k for k in envs[0] if k != "t"]
+    lo = {k: np.concatenate([e[k][0] for e in envs]) for k in names}
+    hi = {k: np.concatenate([e[k][1] for e in envs]) for k in names}
+    if t.size > max_points:
+        edges = np.linspace(0, t.size, max_points + 1).astype(np.int64)[:-1]
+        t = t[edges]
+        lo = {k: np.minimum.reduceat(v, edges) for k, v in lo.items()}
+        hi = {k: np.maximum.reduceat(v, edges) for k, v in hi.items()}
+    return {"t": t, "signals": {k: {"min": lo[k], "max": hi[k]} for k in names}}
+
+
+class EnvelopeCache:
+    """Per-block envelopes, and the serialised state and signals of recent frames: clients
+    that ask for the same blocks (they usually do) share one serialisation."""
+
+    def __init__(self, size: int = 512) -> None:
+        self._cache: OrderedDict[int, dict] = OrderedDict()
+        self._size = size
+        self._json: OrderedDict[tuple, str] = OrderedDict()
+
+    def serialised(self, key: tuple, make) -> str:
+        """``make()``'s JSON without its outer braces (the members alone), made once per key: each
+        client's frame is then one concatenation, where a decode, a slice and a format per client
+        made five short-lived copies of every 26 kB frame (heap churn; see the README's soak)."""
+        out = self._json.get(key)
+        if out is None:
+            out = orjson.dumps(make(), option=orjson.OPT_SERIALIZE_NUMPY).decode()[1:-1]
+            self._json[key] = out
+            if len(self._json) > 32:
+                self._json.popitem(last=False)
+        return out
+
+    def get(self, seq: int, trace: Trace) -> dict:
+        env = self._cache.get(seq)
+        if env is None:
+            env = envelope(trace["t"], {k: trace[k] for k in FRAME_SIGNALS}, BUCKETS_PER_BLOCK)
+            self._cache[seq] = env
+            if len(self._cache) > self._size:
+                self._cache.popitem(last=False)
+        return env
+
+
+def frame_signals(cache: EnvelopeCache, blocks: list[tuple[int, Trace]], names: tuple[str, ...]) -> dict:
+    if not blocks:
+        return {"t": [], "signals": {k: {"min": [], "max": []} for k in names}, "samples": 0}
+    envs = [{"t": e["t"], **{k: e[k] for k in names}} for e in (cache.get(s, tr) for s, tr in blocks)]
+    out = merge(envs, MAX_POINTS)
+    out["samples"] = int(sum(len(tr) for _, tr in blocks))
+    return out

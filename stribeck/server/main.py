@@ -1,0 +1,111 @@
+"""``stribeck serve``: the loop, the API and the page (handed in by the entry point), in one process.
+Ctrl-C or SIGTERM stops uvicorn, whose lifespan stops the loop thread; the ports are freed."""
+
+from __future__ import annotations
+
+import contextlib
+import faulthandler
+import os
+import signal
+import socket
+import sys
+from pathlib import Path
+
+import uvicorn
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+
+from stribeck.server import procstat
+from stribeck.server.app import ServeConfig, create_app
+
+WS_MAX_BYTES = 2 * 1024 * 1024
+"""the protocol's limit; messages over the app's own 64 KiB get an error reply below it"""
+
+
+WS_SEND_BUFFER_BYTES = 64 * 1024
+
+
+class BoundedWebSocketProtocol(WebSocketsSansIOProtocol):
+    """uvicorn's websocket protocol with a fixed, small send buffer per connection (the kernel's
+    own grows to megabytes): a client that stops reading fills it within a second, sends then
+    wait, and the app's bounded frame queue drops that client's oldest frames instead."""
+
+    def connection_made(self, transport) -> None:
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, WS_SEND_BUFFER_BYTES)
+        transport.set_write_buffer_limits(high=WS_SEND_BUFFER_BYTES)
+        super().connection_made(transport)
+
+
+class Server(uvicorn.Server):
+    """uvicorn's server that says where it listens once it does, and exits 0 after a stop by
+    SIGTERM or SIGINT (uvicorn raises the signal again once it has shut down, which made the
+    exit status 143 or 130 for what is this server's normal way out)."""
+
+    announce: str | None = None
+
+    @contextlib.contextmanager
+    def capture_signals(self):
+        with super().capture_signals():
+            yield
+            self._captured_signals.clear()
+
+    async def startup(self, sockets=None) -> None:
+        await super().startup(sockets)
+        if self.announce and self.started:
+            print(self.announce, flush=True)
+            panel = getattr(self.config.loaded_app, "app", self.config.loaded_app).state.panel
+            if panel is not None:
+                host = self.config.host
+                print(f"stribeck: panel on http://{host}:{panel.port}", flush=True)
+
+
+def make_server(cfg: ServeConfig, log_level: str = "warning") -> Server:
+    config = uvicorn.Config(
+        create_app(cfg),
+        host=cfg.host,
+        port=cfg.port,
+        log_level=log_level,
+        ws_max_size=WS_MAX_BYTES,
+        ws=BoundedWebSocketProtocol,
+        # no permessage-deflate: each connection's zlib state (about 150 kB) came and went in the
+        # C heap with the soak's clients, and the heap kept growing (+9 MB in 5 minutes; flat
+        # without it); a lab network carries the frames as they are
+        ws_per_message_deflate=False,
+        lifespan="on",
+        timeout_graceful_shutdown=2,
+    )
+    return Server(config)
+
+
+def serve(args, panel=None) -> int:
+    """``stribeck serve``; ``panel`` builds the page (see ``ServeConfig.panel``)."""
+    # a short switch interval lets the loop thread take the interpreter back promptly
+    # from the API's threads, keeping block lateness well under a millisecond
+    sys.setswitchinterval(0.0005)
+    procstat.limit_arenas()  # before the server's threads start (see the README's soak)
+    procstat.fix_mmap_threshold()
+    if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` writes every thread's stack to stderr
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+    if hasattr(signal, "SIGUSR2"):  # `kill -USR2 PID` starts tracemalloc, then says what it kept
+        signal.signal(signal.SIGUSR2, procstat.report_memory_growth)
+    token = args.token or os.environ.get("STRIBECK_TOKEN") or None
+    cfg = ServeConfig(
+        host=args.host,
+        port=args.port,
+        token=token,
+        speed=args.speed,
+        recordings=Path(args.recordings),
+        paramsets=Path(args.paramsets),
+        panel_port=None if args.no_panel else args.panel_port,
+        panel=panel,
+        max_clients=args.max_clients,
+        max_browsers=args.max_browsers,
+        loop=args.loop,
+    )
+    server = make_server(cfg)
+    server.announce = f"stribeck: API on http://{cfg.host}:{cfg.port}/api (docs: /docs, websocket: /ws)" + (
+        "; commands need the token" if token else ""
+    )
+    server.run()
+    return 0 if server.started else 1

@@ -1,0 +1,1 @@
+"""The viser COCKPIT panel: one module per part, composed by :mod:`stribeck.web.panel`."""

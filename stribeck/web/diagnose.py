@@ -1,0 +1,321 @@
+"""The Diagnose tab: pick or upload a recording, run the gap diagnosis as a job of the
+server's diagnosis service (the same jobs as ``/api/diagnoses``), and see its ranking, the
+shares of the gap, the closed-loop check and the report's figures. The sync thread draws the
+job's state; "Apply found effect" is the documented PATCH of the rig."""
+
+from __future__ import annotations
+
+import dataclasses
+import html
+import logging
+import math
+import re
+
+import numpy as np
+from pydantic import ValidationError
+
+from stribeck.core.errors import DataError, StribeckError
+from stribeck.core.experiments.informed import informed_from_diagnosis
+from stribeck.core.recording.store import DIAGNOSABLE_NAME, Store
+from stribeck.core.standin import CATALOGUE, make_effect
+from stribeck.server import commands as cm
+from stribeck.server.diagnoses import Diagnoses
+from stribeck.web.context import Ctx
+from stribeck.web.inputs import Html
+from stribeck.web.plots import set_data, time_plot
+from stribeck.web.text import md, num, png_figure, table_html
+
+log = logging.getLogger("stribeck.panel")
+NONE = "(none)"
+
+
+def found_effects(doc: dict | None) -> dict[str, dict]:
+    """The found effects in the catalogue's parameter names: the closed-loop check's when
+    it has them, else the fitted parameters the effect has (clipped to its limits)."""
+    if not doc or not doc.get("found"):
+        return {}
+    cl = (doc.get("closed_loop") or {}).get("effects") or {}
+    if cl:
+        return {n: dict(p) for n, p in cl.items()}
+    out = {}
+    fitted = {x["name"]: x.get("params") or {} for x in doc.get("effects", [])}
+    for name in doc["found"]:
+        cls = CATALOGUE.get(name)
+        if cls is None:
+            continue
+        names = {f.name for f in dataclasses.fields(cls)}
+        kw = {}
+        for k, v in fitted.get(name, {}).items():
+            if k not in names or v is None:
+                continue
+            if isinstance(v, float) and k in cls.LIMITS:
+                v = float(np.clip(v, *cls.LIMITS[k]))
+            kw[k] = v
+        try:
+            out[name] = make_effect(name, **kw).params()
+        except (StribeckError, TypeError, ValueError):
+            continue
+    return out
+
+
+def summary_html(doc: dict) -> str:
+    g, cl = doc["gap"], doc.get("closed_loop")
+    rows = [
+        ("datasheet model", num(g.get("datasheet"))),
+        ("re-identified (before)", num(g.get("before"))),
+        ("with the found effect(s) (after)", num(g.get("after"))),
+        ("unexplained (after / before)", num(g.get("unexplained"))),
+        (
+            "closed-loop velocity NRMSE",
+            f"{num(cl.get('nrmse_before'))} -> {num(cl.get('nrmse_after'))}"
+            if cl
+            else "- (no protocol in the recording)",
+        ),
+    ]
+    note = ""
+    if (g.get("before") or 0) > (g.get("datasheet") or math.inf):
+        note = (
+            "<p style='font-size:12px'>The re-identified model does worse than the datasheet on the held-out "
+            "samples: it was fitted on the other segments, and what it learnt there does not carry over. "
+            "The friction differs between segments (with position, time or direction): an effect the "
+            "nominal model lacks, not a wrong datasheet.</p>"
+        )
+    top = doc.get("top_effect") or "none (the residual is noise)"
+    head = f"top effect: {html.escape(top)}" + (
+        f" - found: {html.escape(', '.join(doc['found']))}" if doc.get("found") else ""
+    )
+    if (doc.get("verdict") or {}).get("text"):  # the verdict first
+        head = html.escape(doc["verdict"]["text"]) + "<br>" + head
+    return f"<p><b>{head}</b></p>" + table_html(("gap: " + g.get("metric", ""), "value"), rows, numeric=(1,)) + note
+
+
+def ranking_html(doc: dict) -> str:
+    rows = [
+        (
+            x["name"],
+            x.get("channel") or "-",
+            num(x.get("score")),
+            num(x.get("heldout_shrink"), floor=-10.0),
+            num(x.get("heldout_shrink_held"), floor=-10.0),
+            "yes" if x.get("significant") else "no",
+        )
+        for x in doc.get("effects", [])
+    ]
+    return (
+        "<p><b>Ranking</b> (shrink: share of the held-out gap the effect closes; held: the same against"
+        " the refit held within 5 % of the datasheet)</p>"
+        + table_html(("effect", "channel", "score", "shrink", "held", "significant"), rows, numeric=(2, 3, 4))
+    )
+
+
+def where_html(doc: dict) -> str:
+    rows = [
+        (
+            x.get("where") or "-",
+            x.get("kind") or "-",
+            num(x.get("share")),
+            "#" * max(0, min(10, round(10 * float(x.get("share") or 0.0)))),
+        )
+        for x in doc.get("locations", [])
+    ]
+    if not rows:
+        return ""
+    return "<p><b>Where the gap lies</b> (share of the re-identified model's residual)</p>" + table_html(
+        ("where", "kind", "share", ""), rows, numeric=(2,)
+    )
+
+
+def missing_md(doc: dict) -> str:
+    missing = doc.get("not_excited") or []
+    if not missing:
+        return "every catalogued effect is excited by this recording"
+    return "**Not revealed by this recording**\n\n" + "\n".join(f"- {md(x['name'])}: {md(x['why'])}" for x in missing)
+
+
+class DiagnoseTab:
+    def __init__(self, ctx: Ctx, gui, jobs: Diagnoses) -> None:
+        self.ctx, self.jobs, self.store = ctx, jobs, Store(ctx.recordings)
+        gui.add_markdown(
+            "Where does the simulation depart from a recording, and which unmodelled effect explains it? "
+            "Recordings (.mcap, .csv) from the recordings folder, or an uploaded one."
+        )
+        self.diag_list = gui.add_dropdown("Diagnose recording", (NONE,), initial_value=NONE)
+        gui.add_button("Refresh recordings").on_click(lambda e: ctx.recordings_changed())
+        upload = gui.add_upload_button("Upload CSV or MCAP", mime_type=".csv,.mcap,text/csv", hint="at most 50 MB")
+        upload.on_upload(self._on_upload)
+        gui.add_button("Run diagnosis").on_click(self._on_diagnose)
+        self.bar = gui.add_progress_bar(0.0)
+        self.status = gui.add_markdown("diagnosis: not run")
+        self.summary = Html(gui, "")
+        self.apply = gui.add_button("Apply found effect to the simulated rig", disabled=True)
+        self.apply.on_click(self._on_apply)
+        self.compensate = gui.add_button(
+            "Compensate in the controller (nfl_informed) and track",
+            disabled=True,
+            hint="the NFL with a network re-trained on the recorded rig, J_hat and the feed-forward of what was found",
+        )
+        self.compensate.on_click(self._on_compensate)
+        self.rank = Html(gui, "")
+        self.where = Html(gui, "")
+        self.missing = gui.add_markdown("")
+        self.residual = time_plot(
+            gui,
+            "current residual (moving samples)",
+            ["u - u_nominal [A]", "u - u_with_effects [A]"],
+            ["#d62728", "#1f77b4"],
+            1.8,
+            width=1,
+            visible=False,
+        )
+        self.loop = time_plot(
+            gui,
+            "closed loop: velocity",
+            ["recording [rps]", "sim nominal [rps]", "sim with effects [rps]"],
+            ["#333", "#d62728", "#1f77b4"],
+            1.8,
+            width=1,
+            visible=False,
+        )
+        self.figs = gui.add_folder("Report figures", visible=False, expand_by_default=False)
+        self._images: list = []
+        self._job: int | None = None
+        self._shown: tuple | None = None
+        self._doc: dict | None = None
+        ctx.on_recordings_changed(self.refresh)
+
+    def refresh(self, select: str | None = None) -> None:
+        names = self.store.names(DIAGNOSABLE_NAME, newest_first=True) or [NONE]
+        keep = select if select in names else (self.diag_list.value if self.diag_list.value in names else names[0])
+        self.diag_list.options = tuple(names)
+        self.diag_list.value = keep
+
+    def _on_upload(self, e) -> None:
+        """An uploaded recording goes into the recordings folder under a safe name (never
+        over an existing file) if it reads as one, and is selected."""
+        if not self.ctx.allowed(e.client):
+            return
+        f = e.target.value
+        try:
+            name = self.store.save_upload(f.name, f.content)
+        except (ValueError, DataError) as exc:
+            self.ctx.notify(e.client, "Refused", str(exc))
+            return
+        self.ctx.recordings_changed(select=name)
+        self.ctx.notify(e.client, "Diagnose", f"uploaded as {name}", error=False)
+
+    def _on_diagnose(self, e) -> None:
+        if not self.ctx.allowed(e.client):
+            return
+        running = self.jobs.get(self._job) if self._job is not None else None
+        if running is not None and running["state"] in ("queued", "running"):
+            self.ctx.notify(e.client, "Diagnose", "a diagnosis is already running; wait for it to finish", False)
+            return
+        try:
+            path = self.store.path(self.diag_list.value, DIAGNOSABLE_NAME)
+        except (ValueError, DataError):
+            self.ctx.notify(e.client, "Diagnose", "choose a recording first (Refresh recordings)", error=False)
+            return
+        try:
+            self._job = self.jobs.submit(path)["id"]
+        except StribeckError as exc:
+            self.ctx.notify(e.client, "Diagnose", str(exc))
+
+    def _on_apply(self, e) -> None:
+        effects = found_effects(self._doc)
+        if not effects:
+            self.ctx.notify(e.client, "Refused", "no effect found to apply: run a diagnosis first")
+            return
+        if self.ctx.patch(e.client, rig={"fidelity": "standin", "effects": effects}) is not None:
+            self.ctx.notify(e.client, "Diagnose", "rig: stand-in with " + ", ".join(effects), error=False)
+
+    def _on_compensate(self, e) -> None:
+        """One click from "why does the rig disagree" to "the controller knows it": nfl_informed
+        from this diagnosis (as POST /api/diagnoses/{id}/compensate), then Track with it."""
+        if self._doc is None:
+            self.ctx.notify(e.client, "Refused", "no diagnosis to compensate from: run one first")
+            return
+        if not self.ctx.allowed(e.client):
+            return
+        try:
+            inf = self.ctx.offload(informed_from_diagnosis, self._doc)
+            give, track = cm.compensation_commands(inf)
+        except (StribeckError, ValidationError) as exc:
+            self.ctx.notify(e.client, "Refused", f"no compensation from this diagnosis: {exc}")
+            return
+        if self.ctx.send(e.client, give) is None:
+            return
+        if self.ctx.send(e.client, track) is not None:
+            fed = ", ".join(inf.effects) or "nothing found to feed forward"
+            self.ctx.notify(e.client, "Diagnose", f"tracking with nfl_informed (feed-forward: {fed})", error=False)
+
+    # --- the sync thread --------------------------------------------------------------------
+    def sync(self, st: dict) -> None:
+        if self._job is None:
+            return
+        job = self.jobs.get(self._job)
+        if job is None:
+            return
+        key = (job["id"], job["state"], round(job["progress"], 3), job["step"])
+        if key == self._shown:
+            return
+        self._shown = key
+        name = job["recording"]
+        self.bar.value = 100.0 * job["progress"]
+        self.bar.animated = job["state"] in ("queued", "running")
+        if job["state"] in ("queued", "running"):
+            self.apply.disabled = self.compensate.disabled = True
+            self.status.content = f"diagnosis of **{name}**: {job['step'] or job['state']} ({job['wall_s']:.0f} s)"
+        elif job["state"] == "done":
+            self._show(job)
+        else:
+            self.status.content = f"diagnosis of **{name}** {job['state']}: {job['error']}"
+
+    def _show(self, job: dict) -> None:
+        doc = self._doc = job["result"]
+        self.apply.disabled = not found_effects(doc)
+        self.compensate.disabled = False
+        self.summary.content = summary_html(doc)
+        self.rank.content = ranking_html(doc)
+        self.where.content = where_html(doc)
+        self.missing.content = missing_md(doc)
+        self._plot(self.jobs.series(job["id"]) or {})
+        self._figures(job)
+        top = doc.get("top_effect") or "none (the residual is noise)"
+        self.status.content = (
+            f"diagnosis of **{job['recording']}**: done in {job['wall_s']:.1f} s from the click "
+            f"(the diagnosis itself {doc.get('elapsed_s') or 0.0:.1f} s; the rest starts its process)"
+            f" - top effect: {top}"
+        )
+
+    def _plot(self, series: dict) -> None:
+        residual, loop = series.get("residual"), series.get("loop")
+        self.residual.visible = residual is not None
+        if residual is not None:
+            set_data(self.residual, residual)
+        self.loop.visible = loop is not None
+        if loop is not None:
+            set_data(self.loop, loop)
+
+    def _figures(self, job: dict) -> None:
+        """The report's PNG figures in its order, with its captions, when it was written."""
+        for h in self._images:
+            h.remove()
+        self._images = []
+        self.figs.visible = False
+        try:
+            index = next((n for n in job["report"] if n.endswith(".html")), None)
+            text = self.jobs.report_file(job["id"], index).read_text("utf-8") if index else ""
+            found = re.findall(r'<img src="([A-Za-z0-9_.-]+\.png)" alt="([^"]*)"', text)
+            found = found or [(n, n[:-4]) for n in job["report"] if n.endswith(".png")]
+            images = []
+            for n, alt in found[:8]:
+                path = self.jobs.report_file(job["id"], n)
+                if path is not None:
+                    images.append(png_figure(path, html.unescape(alt)))
+        except Exception as exc:  # not written, or failing: the uPlot figures stand
+            log.info("report figures unavailable: %s", exc)
+            return
+        with self.figs:
+            for fig in images:
+                self._images.append(self.ctx.server.gui.add_html(fig))
+        self.figs.visible = bool(self._images)

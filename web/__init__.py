@@ -1,1 +1,0 @@
-"""The viser COCKPIT panel: one module per part, composed by :mod:`web.panel`."""
