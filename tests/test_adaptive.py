@@ -36,6 +36,7 @@ def adaptive_loop(**kw) -> ClosedLoop:
     return ClosedLoop(LoopConfig(controller="nfl_adaptive", **kw))
 
 
+@pytest.mark.slow
 def test_adaptation_lowers_the_error_where_the_friction_changed():
     nfl = track("nfl", cycles=3, standin=HEAVIER).cycle_rms_rps
     ada = track("nfl_adaptive", cycles=3, standin=HEAVIER).cycle_rms_rps

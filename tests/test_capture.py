@@ -65,6 +65,7 @@ def test_golden_file_reads_back():
     }
 
 
+@pytest.mark.slow
 def test_ten_second_full_rate_capture_holds_exactly_100000_samples(srv):
     base, _, folder = srv
     httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"})
@@ -233,6 +234,7 @@ def test_a_writer_that_cannot_keep_up_fails_loudly(tmp_path):
     assert read_recording(path).events[-1]["kind"] == "capture_failed"
 
 
+@pytest.mark.slow
 def test_sigkill_during_capture_then_restart_recovers(tmp_path):
     rec_dir = tmp_path / "recordings"
     with serve_process(folder=tmp_path) as srv:

@@ -15,6 +15,7 @@ def stribeck(*args, check=True):
     return p
 
 
+@pytest.mark.slow
 def test_table1_json_shape_and_plots(tmp_path):
     doc = json.loads(stribeck("table1", "--json", "--plot", str(tmp_path)).stdout)
     for gs in ("sim", "exp"):
@@ -75,6 +76,7 @@ def test_bench_quick_prints_figures_and_ratios():
     assert doc["baselines"]["control_max_abs_diff_rps"] < 1e-9
 
 
+@pytest.mark.slow
 def test_record_writes_csv_and_mcap_that_name_no_effect_unless_labelled(tmp_path):
     from stribeck.core.recording.csv_io import read_csv
     from stribeck.core.recording.mcap_io import read_recording

@@ -39,6 +39,7 @@ def _strip(doc: dict) -> dict:
     return {k: v for k, v in doc.items() if k not in ("elapsed_s", "report")}
 
 
+@pytest.mark.slow
 def test_a_job_runs_reports_progress_and_matches_the_command_line(srv, cogging_csv):
     base = srv
     r = httpx.post(f"{base}/api/diagnoses", json={"recording": "cogging.csv"})
@@ -120,6 +121,7 @@ def test_the_queue_is_bounded_and_jobs_cancel(srv):
     assert httpx.post(f"{base}/api/diagnoses", json={"recording": 3}).status_code == 422
 
 
+@pytest.mark.slow
 def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
     import socket
     from urllib.parse import urlsplit
@@ -178,6 +180,7 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
     assert sorted(p.name for p in folder.iterdir()) == before
 
 
+@pytest.mark.slow
 def test_a_killed_worker_fails_its_job_with_a_reason_and_the_next_job_runs(srv):
     import os
     import signal

@@ -92,6 +92,7 @@ def test_the_slow_probe_identifies_F_S_and_omega_s_within_five_per_cent():
     assert abs(fit_nominal(plain, plain.fit).omega_s_rps / sd.friction.omega_s_rps - 1.0) > 0.05  # why it exists
 
 
+@pytest.mark.slow
 def test_the_whole_diagnosis_runs_on_a_slow_probe_with_its_closed_loop():
     e = make_effect("cogging", amplitude_A=0.018, per_rev=11, phase_rad=1.0)
     doc = diagnose(record("gap-probe-slow", build_standin(None, (e,), seed=SEED), seed=SEED))
@@ -111,6 +112,7 @@ def test_locations_put_a_position_bump_where_it_is(null_probe):
     assert sum(shares) == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_null_recording_has_no_effect(null_probe):
     doc = diagnose(null_probe, closed_loop=False)
     assert doc["top_effect"] is None and doc["found"] == []
@@ -120,6 +122,7 @@ def test_null_recording_has_no_effect(null_probe):
     assert doc["verdict"]["text"].startswith("no gap beyond the noise floor")
 
 
+@pytest.mark.slow
 def test_cogging_is_found_named_and_closed(cogging_probe):
     doc = diagnose(cogging_probe)
     assert doc["top_effect"] == "cogging"
@@ -196,6 +199,7 @@ def test_the_contact_model_follows_the_carriage_behind_a_gear_play():
     assert np.sqrt(np.mean((T - tau0)[rec.moving] ** 2)) > 2 * err
 
 
+@pytest.mark.slow
 def test_backlash_is_found_with_its_play_and_closes_the_gap():
     sd = build_standin(None, (make_effect("backlash", gap_rev=0.015),), seed=SEED)
     doc = diagnose(record("gap-probe", sd, seed=SEED), closed_loop=False)
@@ -249,6 +253,7 @@ def stribeck(*args):
     return subprocess.run([sys.executable, "-m", "stribeck.cli", *args], capture_output=True, text=True, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_bad_recordings_get_a_clear_message_and_exit_2(tmp_path, null_probe):
     t = np.arange(0, 8, 1e-3)
     ok = "t,u,omega\n" + "\n".join(f"{a},{0.1},{1.0}" for a in t)
@@ -277,6 +282,7 @@ def test_bad_recordings_get_a_clear_message_and_exit_2(tmp_path, null_probe):
         prepare(Trace({"t": np.array([0.0, 1.0, 1.0, *range(2, 20)]), "u": np.zeros(21), "omega": np.zeros(21)}))
 
 
+@pytest.mark.slow
 def test_diagnose_json_shape_from_mcap_at_10_khz(tmp_path, cogging_probe):
     e = make_effect("payload", mass_factor=3.0)
     tr = record("gap-probe", build_standin(None, (e,), seed=3), seed=3, rate_hz=10_000)
@@ -304,6 +310,7 @@ def test_diagnose_json_shape_from_mcap_at_10_khz(tmp_path, cogging_probe):
     assert load(csv).meta == {"source": "stand-in", "protocol": "gap-probe"}
 
 
+@pytest.mark.slow
 def test_withheld_effect_benchmark_small_seeded_run():
     """A small version of `stribeck gap-benchmark` on a seed the thresholds were not set on."""
     cases = plan(seed=SEED, cases=1)

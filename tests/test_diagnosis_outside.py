@@ -124,6 +124,7 @@ def drag_doc(drag_probe):
     return diagnose(drag_probe, closed_loop=False)
 
 
+@pytest.mark.slow
 def test_diagnosis_says_a_drag_is_not_in_the_catalogue(drag_doc):
     doc = drag_doc
     v = doc["verdict"]

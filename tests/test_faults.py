@@ -144,6 +144,7 @@ def test_writer_killed_mid_capture_is_replaced_and_the_file_recovered(tmp_path):
         assert not list(rec.glob("*.part"))
 
 
+@pytest.mark.slow
 def test_sigstop_for_two_seconds_resumes_at_real_time_and_records_the_stall(tmp_path):
     with serve_process(folder=tmp_path) as srv:
         base = srv.base

@@ -59,6 +59,7 @@ def images_loaded(browser, index: Path) -> tuple[list[str], list[bool]]:
     return srcs, ok
 
 
+@pytest.mark.slow
 def test_figures_and_index_written(report):
     doc, folder = report
     assert Path(doc["report"]) == folder / "index.html"

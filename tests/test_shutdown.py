@@ -126,6 +126,7 @@ def test_a_killed_server_takes_its_helpers_with_it(tmp_path):
     assert not left, f"helpers outlived the killed server: {left}"
 
 
+@pytest.mark.slow
 def test_a_stop_during_a_diagnosis_leaks_nothing(tmp_path):
     """SIGTERM while a diagnosis job runs: the worker goes with the server, and nothing it
     made is left with the resource tracker (its progress bars' lock was a multiprocessing one,

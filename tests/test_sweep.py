@@ -281,6 +281,7 @@ def test_identify_train_track_point_trains_on_its_unit(tmp_path):
     assert 0 < row["train_sse_A2"] < 1e-3 and row["train_epochs"] >= 1 and 0 < row["mean_rms_rps"] < 2
 
 
+@pytest.mark.slow
 def test_gap_benchmark_cases_on_the_engine_equal_the_sequential_run(cluster):
     """`stribeck gap-benchmark --scheduler ...` sends each case as a task: a single-effect case of the
     plan gives the same result and the same confusion matrix as in this process (one case: a
