@@ -34,7 +34,8 @@ FUZZ_EXAMPLES = 2000
 def corpus() -> dict[str, bytes]:
     """name (its suffix picks the reader) -> bytes."""
     from stribeck.core.recording.csv_io import write_csv
-    from stribeck.core.recording.mcap_io import TraceWriter, close_in_place
+    from stribeck.core.recording.mcap_recover import close_in_place
+    from stribeck.core.recording.mcap_write import TraceWriter
     from stribeck.core.trace import Trace
 
     out = {"golden.mcap": (ROOT / "tests" / "data" / "golden.mcap").read_bytes()}
@@ -88,7 +89,7 @@ def mutate(data: bytes, ops) -> bytes:
 def readers(path: Path):
     from stribeck.core.diagnosis.data import load
     from stribeck.core.recording.csv_io import read_csv
-    from stribeck.core.recording.mcap_io import info, read_recording
+    from stribeck.core.recording.mcap_read import info, read_recording
 
     if path.suffix == ".csv":
         return (read_csv, load)

@@ -16,7 +16,8 @@ from serverutil import app_of, running_server, wait_state
 
 from stribeck.bench.subprocess_server import serve_process
 from stribeck.core.recording.csv_io import read_csv
-from stribeck.core.recording.mcap_io import info, read_recording, recover
+from stribeck.core.recording.mcap_read import info, read_recording
+from stribeck.core.recording.mcap_recover import recover
 from stribeck.core.trace import Trace
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -79,7 +79,7 @@ def test_bench_quick_prints_figures_and_ratios():
 @pytest.mark.slow
 def test_record_writes_csv_and_mcap_that_name_no_effect_unless_labelled(tmp_path):
     from stribeck.core.recording.csv_io import read_csv
-    from stribeck.core.recording.mcap_io import read_recording
+    from stribeck.core.recording.mcap_read import read_recording
 
     out = tmp_path / "probe.csv"
     doc = json.loads(

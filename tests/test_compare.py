@@ -1,4 +1,4 @@
-"""`stribeck compare` (issue 18): the row schema on a short run, the figures, the refusals, and
+"""`stribeck compare`: the row schema on a short run, the figures, the refusals, and
 the diagnosis-informed compensation's settings and feed-forward hook."""
 
 import json

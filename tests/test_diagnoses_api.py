@@ -207,25 +207,30 @@ def test_a_killed_worker_fails_its_job_with_a_reason_and_the_next_job_runs(srv):
 def test_a_finished_job_keeps_only_what_the_panel_draws():
     """plot_series: a few thousand points a curve, standstill left out of the residual as in
     the metric, instead of megabytes of signals held per job in the server's heap."""
+    from dataclasses import replace
+
     import numpy as np
 
-    from stribeck.core.diagnosis.worker import PLOT_POINTS, plot_series
+    from stribeck.core.diagnosis.result import Series
+    from stribeck.server.messages import PlotSeries
+    from stribeck.server.services.diagnosis_worker import PLOT_POINTS, plot_series
 
     n = 71_133
     rng = np.random.default_rng(0)
     t = np.arange(n) * 1e-3
-    series = {k: rng.normal(size=n) for k in ("u", "u_nominal", "u_after", "omega", "omega_sim_before")}
-    series |= {"t": t, "moving": rng.random(n) > 0.1, "omega_sim_after": rng.normal(size=n - 5)}
+    signals = {k: rng.normal(size=n) for k in ("u", "u_nominal", "u_after", "omega", "omega_sim_before")}
+    signals |= {"t": t, "moving": rng.random(n) > 0.1, "omega_sim_after": rng.normal(size=n - 5)}
+    series = Series(theta=None, x=None, fit=np.zeros(n, dtype=bool), **signals)
     got = plot_series(series)
-    tr, before, after = got["residual"]
+    tr, before, after = got.residual
     assert len(tr) <= PLOT_POINTS + 1 and len(tr) > PLOT_POINTS // 2
     idx = np.searchsorted(t, tr)
-    assert np.all(series["moving"][idx])
-    np.testing.assert_array_equal(before, series["u"][idx] - series["u_nominal"][idx])
-    np.testing.assert_array_equal(after, series["u"][idx] - series["u_after"][idx])
-    tl, omega, sim_before, sim_after = got["loop"]
+    assert np.all(series.moving[idx])
+    np.testing.assert_array_equal(before, series.u[idx] - series.u_nominal[idx])
+    np.testing.assert_array_equal(after, series.u[idx] - series.u_after[idx])
+    tl, omega, sim_before, sim_after = got.loop
     assert len(sim_before) == len(tl)
     assert len(tl) == len(omega) == len(sim_after) <= PLOT_POINTS + 1 and tl[-1] <= t[n - 6]
-    assert sum(a.nbytes for part in got.values() for a in part) < 300_000
-    assert plot_series({"t": t, "u": series["u"], "u_nominal": series["u"]})["loop"] is None
-    assert plot_series({}) == {"residual": None, "loop": None}
+    assert sum(a.nbytes for part in (got.residual, got.loop) for a in part) < 300_000
+    assert plot_series(replace(series, omega_sim_before=None, omega_sim_after=None)).loop is None
+    assert plot_series(None) == PlotSeries(None, None)

@@ -95,7 +95,7 @@ def test_the_slow_probe_identifies_F_S_and_omega_s_within_five_per_cent():
 @pytest.mark.slow
 def test_the_whole_diagnosis_runs_on_a_slow_probe_with_its_closed_loop():
     e = make_effect("cogging", amplitude_A=0.018, per_rev=11, phase_rad=1.0)
-    doc = diagnose(record("gap-probe-slow", build_standin(None, (e,), seed=SEED), seed=SEED))
+    doc = diagnose(record("gap-probe-slow", build_standin(None, (e,), seed=SEED), seed=SEED)).to_json()
     assert doc["top_effect"] == "cogging" and doc["recording"]["protocol"] == "gap-probe-slow"
     cl = doc["closed_loop"]
     assert cl["protocol"] == "gap-probe-slow" and cl["nrmse_after"] < cl["nrmse_before"]
@@ -114,17 +114,17 @@ def test_locations_put_a_position_bump_where_it_is(null_probe):
 
 @pytest.mark.slow
 def test_null_recording_has_no_effect(null_probe):
-    doc = diagnose(null_probe, closed_loop=False)
+    doc = diagnose(null_probe, closed_loop=False).to_json()
     assert doc["top_effect"] is None and doc["found"] == []
     assert doc["gap"]["unexplained"] == 1.0
-    # nothing outside the catalogue either, and the refit is plausible (issue 16)
+    # nothing outside the catalogue either, and the refit is plausible
     assert doc["outside_catalogue"] is False and not doc["plausibility"]["implausible"]
     assert doc["verdict"]["text"].startswith("no gap beyond the noise floor")
 
 
 @pytest.mark.slow
 def test_cogging_is_found_named_and_closed(cogging_probe):
-    doc = diagnose(cogging_probe)
+    doc = diagnose(cogging_probe).to_json()
     assert doc["top_effect"] == "cogging"
     top = doc["effects"][0]
     assert top["params"]["per_rev"] == 11 and top["params"]["amplitude_A"] == pytest.approx(0.018, rel=0.1)
@@ -137,10 +137,10 @@ def test_cogging_is_found_named_and_closed(cogging_probe):
 
 
 def test_the_shared_base_scan_fits_what_the_joined_designs_fit(null_probe):
-    """_scan_extra (the base's residuals, never the joined designs) against the least squares
+    """scan_extra (the base's residuals, never the joined designs) against the least squares
     on [base, extra] for every grid point: the same grid point chosen, the same fit, also with a
     column that is zero on every fitting row (a bump off the stroke) and with no base at all."""
-    from stribeck.core.diagnosis.candidates import Channel, _scan, _scan_extra, base_design, u_channel
+    from stribeck.core.diagnosis.candidates.base import Channel, base_design, scan, scan_extra, u_channel
 
     rec = prepare(null_probe)
     nom = fit_nominal(rec, rec.fit)
@@ -157,14 +157,14 @@ def test_the_shared_base_scan_fits_what_the_joined_designs_fit(null_probe):
     ch = Channel("u", y, ch.sel)
     for base in (B0, np.zeros((rec.n, 0))):
         X = np.concatenate([np.broadcast_to(base, (E.shape[0], *base.shape)), E], axis=2)
-        k, coef, pred = _scan(X, ch, rec, "cpu")
-        k2, coef2, pred2, base_pred = _scan_extra(base, E, ch, rec, "cpu")
+        k, coef, pred = scan(X, ch, rec, "cpu")
+        k2, coef2, pred2, base_pred = scan_extra(base, E, ch, rec, "cpu")
         assert k2 == k
         np.testing.assert_allclose(coef2, coef, rtol=1e-8, atol=1e-12)
         np.testing.assert_allclose(pred2, pred, rtol=0, atol=1e-12)
         if base.shape[1]:  # (without the base the friction in y decides the grid point)
             assert k == 2
-            full = _scan(base[None], ch, rec, "cpu")[2]
+            full = scan(base[None], ch, rec, "cpu")[2]
             np.testing.assert_allclose(base_pred, full, rtol=0, atol=1e-12)
 
 
@@ -174,7 +174,7 @@ def test_the_contact_model_follows_the_carriage_behind_a_gear_play():
     and passes the torque the motor's equation needs; with no play it is a stiff string."""
     import math
 
-    from stribeck.core.diagnosis import candidates as C
+    from stribeck.core.diagnosis.candidates import channel_x as C
     from stribeck.core.standin.model import BACKLASH_CONTACT_HZ, NO_NOISE
 
     gap = 0.02
@@ -202,7 +202,7 @@ def test_the_contact_model_follows_the_carriage_behind_a_gear_play():
 @pytest.mark.slow
 def test_backlash_is_found_with_its_play_and_closes_the_gap():
     sd = build_standin(None, (make_effect("backlash", gap_rev=0.015),), seed=SEED)
-    doc = diagnose(record("gap-probe", sd, seed=SEED), closed_loop=False)
+    doc = diagnose(record("gap-probe", sd, seed=SEED), closed_loop=False).to_json()
     assert doc["top_effect"] == "backlash"
     top = {e["name"]: e for e in doc["effects"]}["backlash"]
     assert top["heldout_shrink"] > 0.8
@@ -211,7 +211,7 @@ def test_backlash_is_found_with_its_play_and_closes_the_gap():
 
 def test_a_drift_beside_a_gear_play_is_found_second_with_its_fall():
     effects = (make_effect("backlash", gap_rev=0.018), make_effect("thermal_drift", fall_per_min=0.3))
-    doc = diagnose(record("gap-probe", build_standin(None, effects, seed=SEED), seed=SEED), closed_loop=False)
+    doc = diagnose(record("gap-probe", build_standin(None, effects, seed=SEED), seed=SEED), closed_loop=False).to_json()
     assert doc["found"] == ["backlash", "thermal_drift"]
     drift = {e["name"]: e for e in doc["second_effect_candidates"]}["thermal_drift"]
     assert drift["significant"] and drift["by"] == "DRIFT_SECOND_FLOORS"  # not half of its channel
@@ -223,7 +223,7 @@ def test_a_drift_beside_a_gear_play_is_found_second_with_its_fall():
 
 def test_a_rising_viscous_friction_is_no_drift_from_a_cold_start():
     from stribeck.core.diagnosis.candidates import Fitted
-    from stribeck.core.diagnosis.pipeline import DRIFT_SECOND_FLOORS, _drift_beside
+    from stribeck.core.diagnosis.selection import DRIFT_SECOND_FLOORS, _drift_beside
 
     def drift(fall):
         return Fitted("thermal_drift", "u", {"fall_per_min": fall}, 2, 1.0, 0.5, np.zeros(1))
@@ -240,7 +240,7 @@ def test_what_a_recording_cannot_reveal():
     bare = Trace({k: tr[k] for k in ("t", "u", "omega")}, {"source": "rig"})
     names = {x["name"] for x in locate.not_excited(prepare(bare))}
     assert {"current_lag", "time_delay", "string_compliance", "backlash", "cogging", "velocity_sensing"} <= names
-    doc = diagnose(bare)
+    doc = diagnose(bare).to_json()
     assert doc["closed_loop"] is None and doc["noise_floor"] == "time-shifted surrogates"
 
 

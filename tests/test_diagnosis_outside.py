@@ -1,4 +1,4 @@
-"""Diagnosis beyond the catalogue (issue 16): the stand-in's test-only effects, the verdict's
+"""Diagnosis beyond the catalogue: the stand-in's test-only effects, the verdict's
 plausibility check of the refit, the remainder's sparse fit, and the rule that keeps an
 effect that grows the common gap out of ``found``."""
 
@@ -47,7 +47,8 @@ def test_outside_effects_are_not_in_the_catalogue():
 def test_core_diagnosis_never_imports_the_outside_effects():
     """Only the benchmark harness (which makes the recordings) may know them; the diagnosis
     itself is not told, neither in its source nor by a module it pulls in."""
-    for path in sorted((ROOT / "core" / "diagnosis").glob("*.py")):
+    here = ROOT / "stribeck" / "core" / "diagnosis"
+    for path in sorted(here.rglob("*.py")):
         if path.name == "benchmark.py":
             continue
         tree = ast.parse(path.read_text())
@@ -61,7 +62,8 @@ def test_core_diagnosis_never_imports_the_outside_effects():
         text = path.read_text()
         for name, cls in OUTSIDE.items():  # nor their names or classes
             assert name not in text and cls.__name__ not in text, (path.name, name)
-    mods = [p.stem for p in (ROOT / "core" / "diagnosis").glob("*.py") if p.stem not in ("benchmark", "__init__")]
+    mods = [".".join(p.relative_to(here).with_suffix("").parts) for p in sorted(here.rglob("*.py"))]
+    mods = [m for m in mods if m.rsplit(".", 1)[-1] not in ("benchmark", "__init__")]
     code = (
         "import sys\n"
         + "".join(f"import stribeck.core.diagnosis.{m}\n" for m in mods)
@@ -121,7 +123,7 @@ def test_refit_plausibility_flags_a_refit_that_absorbed_a_drag_not_a_null(null_r
 def drag_doc(drag_probe):
     from stribeck.core.diagnosis.pipeline import diagnose
 
-    return diagnose(drag_probe, closed_loop=False)
+    return diagnose(drag_probe, closed_loop=False).to_json()
 
 
 @pytest.mark.slow
@@ -140,7 +142,7 @@ def test_diagnosis_says_a_drag_is_not_in_the_catalogue(drag_doc):
 
 def test_report_and_panel_show_the_verdict_first(drag_doc, tmp_path):
     from stribeck.core.diagnosis.report import format_diagnosis, write_report
-    from stribeck.web.diagnose import summary_html
+    from stribeck.web.tabs.diagnose_view import summary_html
 
     text = format_diagnosis(drag_doc)
     assert text.splitlines()[0] == f"verdict: {drag_doc['verdict']['text']}"
@@ -152,7 +154,7 @@ def test_report_and_panel_show_the_verdict_first(drag_doc, tmp_path):
 
 def test_an_effect_that_grows_the_common_gap_is_not_found():
     from stribeck.core.diagnosis.candidates import Fitted
-    from stribeck.core.diagnosis.pipeline import _top
+    from stribeck.core.diagnosis.selection import _top
 
     def entry(name, score, shrink):
         f = Fitted(name, "x", {}, 1, 1.0, 0.1, np.zeros(3))

@@ -16,9 +16,9 @@ import httpx
 import pytest
 from serverutil import running_server, wait_state
 
+from stribeck.bench import procstat
 from stribeck.bench.subprocess_server import serve_process
-from stribeck.core.recording.mcap_io import JsonDecoderFactory, info, read_recording
-from stribeck.server import procstat
+from stribeck.core.recording.mcap_read import JsonDecoderFactory, info, read_recording
 
 TERMINAL = ("done", "failed", "cancelled")
 SIGNALS = ["omega", "omega_ref", "u", "x"]

@@ -102,7 +102,7 @@ def test_capture_from_the_page_downloads_and_views(browser, served):
     assert dl.value.suggested_filename == name
     from mcapcheck import check_structure
 
-    from stribeck.core.recording.mcap_io import read_recording
+    from stribeck.core.recording.mcap_read import read_recording
 
     check_structure(saved)
     assert len(read_recording(saved).trace) == 5000
@@ -119,7 +119,9 @@ def test_two_pages_see_each_others_changes(browser, served):
     base, url, _ = served
     a, b = open_page(browser, url), open_page(browser, url)
     for p in (a, b):
+        p.bring_to_front()  # a page in the background gets no animation frames: its tab never reads as stable
         p.get_by_role("tab", name="Gains").click()
+    a.bring_to_front()  # where the person types
     field_a = gain_box(a, "kv [1/s]")
     field_a.fill("432")
     field_a.press("Enter")
@@ -194,6 +196,17 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     data = _stand_in_recording(tmp / "recordings")
     page = open_page(browser, url)
     page.get_by_role("tab", name="Diagnose").click()
+    _upload(page, tmp, data)
+    elapsed = _run_diagnosis(page)
+    _check_report(page)
+    _apply_and_compensate(page, base)
+    print(f"diagnosis in the page: {elapsed:.1f} s")
+    page.close()
+
+
+def _upload(page, tmp, data: bytes) -> None:
+    """The recording in the dropdown; an upload of a file that is not a recording refused, one of
+    a recording saved (its name made safe) and selected."""
     page.get_by_role("button", name="Refresh recordings").click()
     chosen = page.locator("xpath=//label[normalize-space()='Diagnose recording']/following::input[1]")
     until(lambda: chosen.input_value() == "cogging.csv", what="the recording in the dropdown")
@@ -203,6 +216,10 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     upload.set_input_files(files=[{"name": "gap probe.csv", "mimeType": "text/csv", "buffer": data}])
     until(lambda: chosen.input_value() == "gapprobe.csv", what="the upload to be saved and selected")
     assert (tmp / "recordings" / "gapprobe.csv").read_bytes() == data
+
+
+def _run_diagnosis(page) -> float:
+    """Run it (a second click while it runs is refused) until the report shows; the wall time [s]."""
     t0 = time.monotonic()
     page.get_by_role("button", name="Run diagnosis").click()
     page.get_by_text("diagnosis of gapprobe.csv:").first.wait_for(timeout=T)
@@ -213,6 +230,11 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     page.get_by_text("closed-loop velocity NRMSE").first.wait_for(timeout=T)
     page.get_by_text("current residual").first.wait_for(timeout=T)
     page.get_by_text("from the click").first.wait_for(timeout=T)  # the wall time the user waited
+    return elapsed
+
+
+def _check_report(page) -> None:
+    """The report's figures drawn, the ranking's numbers short, the residual plot signed."""
     figs = page.locator("figure img[src^='data:image/png;base64,']")  # the report's own PNG files
     until(lambda: figs.count() >= 1, what="the report's figures")
     until(lambda: figs.first.evaluate("i => i.complete && i.naturalWidth > 100"), what="a figure drawn")
@@ -235,6 +257,10 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     page.get_by_text("closed loop: velocity").first.scroll_into_view_if_needed()
     time.sleep(1.0)
     page.screenshot(path=str(ARTIFACTS / "diagnose-plots.png"))
+
+
+def _apply_and_compensate(page, base: str) -> None:
+    """The found effect applied to the simulated rig, then compensated (nfl_informed) and tracked."""
     page.get_by_role("button", name="Apply found effect to the simulated rig").click()
     rig = until(
         lambda: (r := httpx.get(f"{base}/api/params").json()["rig"]).get("effects") and r,
@@ -254,5 +280,3 @@ def test_diagnose_tab_finds_cogging_and_applies_it_to_the_rig(browser, served):
     until(lambda: running.inner_text() == "nfl_informed", what="nfl_informed tracking")
     st = httpx.get(f"{base}/api/state").json()
     assert st["mode"] == "track" and "cogging" in st["informed"]["feed_forward"], st["informed"]
-    print(f"diagnosis in the page: {elapsed:.1f} s")
-    page.close()

@@ -7,7 +7,7 @@ from pagekit import T, open_page, until
 
 from stribeck.core.network.model import PAPER_WEIGHTS
 from stribeck.core.params import GAIN_SETS
-from stribeck.web.gains import SLIDER_MAX
+from stribeck.web.tabs.gains import SLIDER_MAX
 
 
 def params(base: str) -> dict:

@@ -94,7 +94,7 @@ def test_identify_and_train_say_where_they_are_and_what_follows(browser, served)
 
 
 def test_the_overlay_stays_off_until_chosen_and_the_viewer_explains(browser, served):
-    from stribeck.core.recording.mcap_io import TraceWriter
+    from stribeck.core.recording.mcap_write import TraceWriter
 
     _, url, tmp = served
     folder = tmp / "recordings"

@@ -164,6 +164,7 @@ def test_two_quick_weight_edits_from_two_pages_both_land(browser, served):
     base, url, _ = served
     a, b = open_page(browser, url), open_page(browser, url)
     for p in (a, b):
+        p.bring_to_front()  # a page in the background gets no animation frames: its tab never reads as stable
         p.get_by_role("tab", name="Network").click()
 
     def w1_field(page, i, j):

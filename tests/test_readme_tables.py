@@ -5,6 +5,8 @@ route of the API appears in the endpoint table of docs/api.md."""
 import re
 from pathlib import Path
 
+import fastapi.routing
+
 from stribeck.cli import build_parser
 from stribeck.server.app import ServeConfig, create_app
 
@@ -62,8 +64,9 @@ def test_every_route_is_in_an_endpoint_table():
     app = create_app(ServeConfig())
     rows = _norm(ENDPOINT_ROWS)
     missing = []
-    for route in app.routes:
-        path = getattr(route, "path", "")
+    paths = [c.path for c in fastapi.routing.iter_route_contexts(app.routes)]  # the routes inside the routers
+    assert any(p.startswith("/api") for p in paths) and "/ws" in paths
+    for path in paths:
         if not path.startswith(("/api", "/ws")) or path.startswith(DOCS_ROUTES):
             continue
         if not re.search(re.escape(_norm(path)) + r"(?![A-Za-z0-9_/{}])", rows):

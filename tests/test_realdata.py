@@ -205,7 +205,7 @@ def test_hsm150_remainder_finds_nothing_in_the_data_and_a_ripple_put_into_them(t
     assert rem["terms"] == [] and rem["finds"].startswith("nothing") and 0 < rem["heldout_rms"] < 0.05
     assert rem["run_offset_std_Nm"] > 0 and len(rem["run_offsets_Nm"]) == 12
     for f in sorted((REAL / "hsm150").glob("idf_*.csv.gz")):
-        c = rd._read_table(f, ("t_s", "pos_ref_rad", "pos_rad", "vel_rad_per_s", "torque_cmd_Nm", "torque_meas_Nm"))
+        c = rd.read_table(f, ("t_s", "pos_ref_rad", "pos_rad", "vel_rad_per_s", "torque_cmd_Nm", "torque_meas_Nm"))
         c["torque_meas_Nm"] = c["torque_meas_Nm"] + 0.004 * np.cos(3 * c["pos_rad"] + 0.5)
         _write_csv(tmp_path / f.name, c, gzip.open)
     rem = rd.diagnose_hsm150(tmp_path)["remainder"]
@@ -221,7 +221,7 @@ def test_rack_pinion_remainder_is_small_in_the_stroke_and_finds_a_force_put_into
     src = REAL / "rack_pinion_mnich"
     real = rd.diagnose_rack_pinion(src)["remainder"]
     assert real["heldout_shrink"] < 0.2, real["finds"]
-    ni = rd._read_table(src / "ni_force_si.csv", ("t_s", "force_N", "force_raw_V", "input1_V"), min_rows=200)
+    ni = rd.read_table(src / "ni_force_si.csv", ("t_s", "force_N", "force_raw_V", "input1_V"), min_rows=200)
     ni["force_N"] = ni["force_N"] + 40.0 * (ni["t_s"] - ni["t_s"][0])
     _write_csv(tmp_path / "ni_force_si.csv", ni)
     (tmp_path / "mr_servo_si.csv").write_bytes((src / "mr_servo_si.csv").read_bytes())

@@ -15,8 +15,8 @@ import httpx
 import pytest
 from serverutil import wait_state
 
+from stribeck.bench import procstat
 from stribeck.bench.subprocess_server import free_port
-from stribeck.server import procstat
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,7 +89,7 @@ def test_a_stop_is_clean(tmp_path, how):
     _stopped_clean(rc, log, pids)
     rec = tmp_path / "recordings"
     assert not list(rec.glob("*.part")), "the open capture was closed readable at the stop"
-    from stribeck.core.recording.mcap_io import read_recording
+    from stribeck.core.recording.mcap_read import read_recording
 
     for path in rec.glob("*.mcap"):
         read_recording(path)

@@ -1,4 +1,4 @@
-"""The tracking tasks of issue 18: references with the stated amplitude, frequency and
+"""The tracking tasks beyond the paper's sine: references with the stated amplitude, frequency and
 reversals; the payload step changes the stand-in at cycle 10."""
 
 import math

@@ -31,10 +31,10 @@ from stribeck.core.trips import (
 )
 from stribeck.core.warmup import live_kernels
 from stribeck.server import commands as cm
-from stribeck.server import loop_thread as LT
 from stribeck.server.hub import Hub
 from stribeck.server.live import LiveSettings, apply_patch
-from stribeck.server.loop_thread import CommandError, LoopThread
+from stribeck.server.loop import dispatch as LT
+from stribeck.server.loop.thread import CommandError, LoopThread
 
 DT = NOMINAL_RIG.dt_s
 
@@ -89,7 +89,7 @@ def test_open_loop_overspeed_trips_at_the_sample_that_crosses_30_rps(tmp_path, r
     with live(tmp_path, speed="1") as (lt, hub):
         lt.submit(cm.ParamsPatch.model_validate({"rig": rig, "u_ref_A": 1.5})).result(30)
         lt.submit(cm.ModeRequest(mode="track", controller="open_loop")).result(30)
-        trip = until(lambda: hub.state().get("trip"))
+        trip = until(lambda: getattr(hub.state(), "trip", None))
         hub.after(hub.count)  # and a few blocks after it
     tr, k = trip_sample(hub, trip)
     w, limit = np.abs(tr["omega"]), TRIP_LIMITS.overspeed_rps
@@ -104,7 +104,7 @@ def test_a_travel_trip_acts_at_the_sample_beyond_the_soft_limit(tmp_path):
     with live(tmp_path, speed="10") as (lt, hub):
         lt.submit(cm.ParamsPatch.model_validate({"reference": {"kind": "constant", "value_rps": 10.0}})).result(30)
         lt.submit(cm.ModeRequest(mode="track", controller="nfl")).result(30)
-        trip = until(lambda: hub.state().get("trip"))
+        trip = until(lambda: getattr(hub.state(), "trip", None))
     tr, k = trip_sample(hub, trip)
     x, limit = np.abs(tr["x"]), TRIP_LIMITS.travel_limit_m
     assert trip["reason"] == "travel_limit"
@@ -140,17 +140,17 @@ def test_idle_after_identify_and_home_runs_no_reference(tmp_path, monkeypatch):
     monkeypatch.setattr(LT, "identify_procedure", functools.partial(LT.identify_procedure, plan=small))
     with live(tmp_path, speed="max") as (lt, hub):
         lt.submit(cm.ModeRequest(mode="identify")).result(30)
-        until(lambda: hub.state()["mode"] == "identify")
-        until(lambda: hub.state()["mode"] == "idle" and hub.state()["identification"] is not None)
+        until(lambda: hub.state().mode == "identify")
+        until(lambda: hub.state().mode == "idle" and hub.state().identification is not None)
         idle = hub.after(hub.count + 1)
         assert np.all(idle["omega_ref"] == 0.0) and np.array_equal(idle["error"], -idle["omega"])
         assert np.all(idle["u"] == 0.0)
         st = hub.state()
-        assert st["signals"]["omega_ref"] == 0.0 and st["signals"]["error"] == -st["signals"]["omega"]
+        assert st.signals["omega_ref"] == 0.0 and st.signals["error"] == -st.signals["omega"]
         lt.submit(cm.HomeOp(op="home")).result(30)
-        until(lambda: any(e["kind"] in ("homed", "home_failed") for e in hub.state()["events"]))
+        until(lambda: any(e["kind"] in ("homed", "home_failed") for e in hub.state().events))
         assert np.all(hub.after(hub.count + 1)["omega_ref"] == 0.0)
-        assert hub.state()["realtime_factor"] > 1.0  # idle at max speed steps a rig at rest, flat out
+        assert hub.state().realtime_factor > 1.0  # idle at max speed steps a rig at rest, flat out
 
 
 # --- 3. Track starts where its reference stays inside the travel limit -----------------------
@@ -185,7 +185,7 @@ def test_a_refused_track_is_a_command_error_on_the_loop(tmp_path):
     with live(tmp_path, speed="max") as (lt, hub):
         lt.submit(cm.ParamsPatch.model_validate({"reference": {"kind": "constant", "value_rps": -3.0}})).result(30)
         lt.submit(cm.ModeRequest(mode="track", controller="pid")).result(30)
-        until(lambda: hub.state()["signals"]["x"] < -0.135)
+        until(lambda: hub.state().signals["x"] < -0.135)
         with pytest.raises(CommandError, match="outside the safe start zone"):
             lt.submit(cm.ModeRequest(mode="track", reference={"kind": "paper"})).result(30)
 
@@ -240,14 +240,14 @@ def test_the_kernels_are_compiled_at_start_and_nothing_compiles_mid_run(tmp_path
 def test_the_lateness_window_leaves_out_the_start_up(tmp_path):
     lt = LoopThread(Hub(), recordings=tmp_path / "recordings", realtime=False)  # not started
     for _ in range(30):  # while the warm-up compiles
-        lt._keep_lateness(0.14)
-    assert len(lt._lateness) == 0
-    lt._warm.set()
+        lt.pacer.keep_lateness(0.14)
+    assert len(lt.pacer.lateness) == 0
+    lt.warm.set()
     for _ in range(30):  # the server's own start
-        lt._keep_lateness(0.13)
-    assert list(lt._lateness) == [0.13] * 30
+        lt.pacer.keep_lateness(0.13)
+    assert list(lt.pacer.lateness) == [0.13] * 30
     lt._apply(cm.ServingOp())
     for _ in range(100):
-        lt._keep_lateness(0.0002)
-    assert list(lt._lateness) == [0.0002] * 100
-    assert lt._lateness_stats()["lateness_p99_ms"] == pytest.approx(0.2)
+        lt.pacer.keep_lateness(0.0002)
+    assert list(lt.pacer.lateness) == [0.0002] * 100
+    assert lt.pacer.lateness_stats()["lateness_p99_ms"] == pytest.approx(0.2)

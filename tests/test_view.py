@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from stribeck.core.experiments.track import track
-from stribeck.core.recording.mcap_io import TraceWriter
+from stribeck.core.recording.mcap_write import TraceWriter
 from stribeck.core.recording.view import view
 from stribeck.core.reference import PAPER_REFERENCE
 

@@ -14,8 +14,9 @@ import orjson
 
 from stribeck.bench.subprocess_server import serve_process
 from stribeck.core.experiments.track import track
-from stribeck.core.recording.mcap_io import TraceWriter, info
-from stribeck.server.capture import FINISHED
+from stribeck.core.recording.mcap_read import info
+from stribeck.core.recording.mcap_write import TraceWriter
+from stribeck.server.capture.engine import FINISHED
 
 FULL_RATE_HZ = 1e4
 SIGNALS = ["u", "omega", "omega_ref", "theta", "x", "i", "friction_hat"]

@@ -19,9 +19,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from stribeck.bench import procstat
 from stribeck.bench.server import Probe, lateness_text, speed_max
 from stribeck.bench.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
-from stribeck.server import procstat
 from stribeck.web.inputs import QUIET_S
 
 _KV_BOX = "xpath=//label[normalize-space()='kv [1/s]']/following::input[not(@type='hidden')][1]"

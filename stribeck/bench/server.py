@@ -17,8 +17,9 @@ import httpx
 import numpy as np
 from websockets.sync.client import connect
 
+from stribeck.bench import procstat
 from stribeck.bench.subprocess_server import serve_process
-from stribeck.server import procstat
+from stribeck.server.realtime import StealClock
 
 TARGETS = {
     "lateness_p99_ms": 2.0,
@@ -36,7 +37,7 @@ class _Client(threading.Thread):
         self.watch: tuple[float, float, float] | None = None  # (kp to see, time sent, steal then [s])
         self.rtt: list[float] = []
         self.rtt_stolen: list[bool] = []  # whether the hypervisor took CPU time during that round trip
-        self.steal = procstat.StealClock()
+        self.steal = StealClock()
         self.ready = threading.Event()
 
     def run(self) -> None:
@@ -125,9 +126,9 @@ def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
     """``n_clients`` watch at 30 Hz: the one whose round trip is timed (with the commands) in
     this process, the others in a child process of their own. They stand in for other users'
     computers: as threads of this process, each parsing every 26 kB frame under its interpreter
-    lock, they delayed the timed client's own reading (round trip p99 23.7 against 18.6 ms split,
-    2026-12-18). The commands come at random phases of the loop's 5 ms blocks (at a fixed
-    spacing they met the blocks at one phase)."""
+    lock, they delayed the timed client's own reading (the figures: docs/performance.md, "Round
+    trip with 10 clients"). The commands come at random phases of the loop's 5 ms blocks (at a
+    fixed spacing they met the blocks at one phase)."""
     base = srv.base
     url = base.replace("http", "ws") + "/ws"
     clients = [_Client(url)] if n_clients else []
@@ -207,7 +208,7 @@ def headless_steps_per_s(seconds: float = 3.0) -> float:
     """The loop's own rate in this process, in the server's max-speed blocks [steps/s]."""
     from stribeck.core.loop import ClosedLoop, LoopConfig
     from stribeck.core.params import GAIN_SETS, NOMINAL_RIG
-    from stribeck.server.loop_thread import BLOCK_MAX_SPEED_S
+    from stribeck.server.loop.pacer import BLOCK_MAX_SPEED_S
 
     block_steps = round(BLOCK_MAX_SPEED_S / NOMINAL_RIG.dt_s)
     loop = ClosedLoop(LoopConfig(controller="nfl", gains=GAIN_SETS["sim"]["nfl"]))

@@ -15,7 +15,6 @@ import os
 import random
 import re
 import signal
-import subprocess
 import tempfile
 import threading
 import time
@@ -23,18 +22,23 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from websockets.sync.client import connect
 
-from stribeck.bench.subprocess_server import CHROMIUM, CHROMIUM_ARGS, serve_process
+from stribeck.bench import procstat
+from stribeck.bench.soak_load import (
+    CAPTURE_EVERY_S,
+    CLIENTS,
+    DIAGNOSIS_EVERY_S,
+    PARAMS_HZ,
+    Clients,
+    diagnosable,
+    start_load,
+)
+from stribeck.bench.subprocess_server import CHROMIUM, serve_process
 from stribeck.core.errors import StribeckError
-from stribeck.server import procstat
-from stribeck.server.capture import FINISHED
+from stribeck.server.capture.engine import FINISHED
+from stribeck.server.realtime import REPORT_HEADS
 
 TARGETS = {"rss_growth": 0.05, "lateness_p99_ms": 2.0, "lateness_p99_with_diagnosis_ms": 5.0}
-CAPTURE_EVERY_S = 10.0
-DIAGNOSIS_EVERY_S = 300.0
-PARAMS_HZ = 50.0
-CLIENTS = 10
 
 
 def _proc(pid: int) -> dict:
@@ -54,81 +58,6 @@ def _proc(pid: int) -> dict:
         return {"rss": 0, "fds": 0, "sockets": 0, "threads": 0}
     sockets = sum(link.startswith("socket:") for link in links)
     return {"rss": rss, "fds": len(links) - sockets, "sockets": sockets, "threads": threads}
-
-
-class _Clients(threading.Thread):
-    """Websocket clients that connect, watch for a random while and drop, at random."""
-
-    def __init__(self, url: str, rng: random.Random, stop: threading.Event) -> None:
-        super().__init__(daemon=True)
-        self.url, self.rng, self.stop, self.sessions, self.errors = url, rng, stop, 0, 0
-
-    def run(self) -> None:
-        while not self.stop.is_set():
-            try:
-                with connect(self.url) as ws:
-                    self.sessions += 1
-                    until = time.monotonic() + self.rng.uniform(0.5, 20.0)
-                    while time.monotonic() < until and not self.stop.is_set():
-                        ws.recv(timeout=5)
-            except Exception:  # a refused or dropped connection is part of the soak
-                self.errors += 1
-            self.stop.wait(self.rng.uniform(0.1, 5.0))
-
-
-def _params(base: str, stop: threading.Event) -> None:
-    """A parameter change at PARAMS_HZ (the PID's kp, between two values)."""
-    i = 0
-    with httpx.Client(timeout=10) as http:
-        while not stop.is_set():
-            t0 = time.perf_counter()
-            i += 1
-            with contextlib.suppress(httpx.HTTPError):  # a change that times out on a loaded machine
-                http.patch(f"{base}/api/params", json={"gains": {"pid": {"kp": 0.01 + 1e-4 * (i % 50)}}})
-            stop.wait(max(0.0, 1.0 / PARAMS_HZ - (time.perf_counter() - t0)))
-
-
-def _connections_to(port: int) -> int:
-    """Established TCP connections to local ``port`` (from /proc/net/tcp and tcp6)."""
-    n = 0
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        with contextlib.suppress(OSError), open(table) as f:
-            for line in f.readlines()[1:]:
-                local, _, state = line.split()[1:4]
-                n += int(local.rsplit(":", 1)[1], 16) == port and state == "01"
-    return n
-
-
-def _browser(url: str, stop: threading.Event, ready: threading.Event) -> None:
-    """The panel in a headless chromium, started as a plain process: no driver. (With Playwright,
-    its driver process, node, held 2.7 GB of RSS half an hour into a 60-minute soak whose page
-    only watched; the soak measures the server, and that memory was the machine's.) Ready once the
-    page holds a connection to the panel's port. Its scheduling group is at nice 19, as
-    bench-server's browsers are: it stands in for a user's own computer (the browser is a session
-    of its own, and nice orders processes only within a group; root may write the group's)."""
-    port = int(url.rsplit(":", 1)[1].split("/")[0])
-    before = _connections_to(port)
-    profile = tempfile.mkdtemp(prefix="stribeck-soak-browser-")
-    cmd = [CHROMIUM, *CHROMIUM_ARGS, f"--user-data-dir={profile}", url]
-    with subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True) as proc:
-        with contextlib.suppress(OSError):  # where refused, it runs at the normal share
-            Path(f"/proc/{proc.pid}/autogroup").write_text("19")
-        try:
-            deadline = time.monotonic() + 120
-            while _connections_to(port) <= before and proc.poll() is None and time.monotonic() < deadline:
-                time.sleep(0.5)
-            if proc.poll() is None and _connections_to(port) > before:
-                ready.set()
-            while not stop.wait(1.0) and proc.poll() is None:
-                pass
-        finally:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
 
 
 def _interrupt(signum, frame) -> None:
@@ -173,21 +102,9 @@ def thread_kinds(log: Path, pid: int, wait_s: float = 1.0) -> dict[str, int]:
     return dict(kinds)
 
 
-def _diagnosable(folder: Path) -> str:
-    """A stand-in recording with an effect, in the recordings folder, for the diagnosis jobs."""
-    from stribeck.core.recording.csv_io import write_csv
-    from stribeck.core.recording.record import record
-    from stribeck.core.standin import Standin, make_effect
-
-    tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
-    folder.mkdir(parents=True, exist_ok=True)
-    write_csv(tr, folder / "soak-cogging.csv", tr.meta)
-    return "soak-cogging.csv"
-
-
 def _memory_growth(srv, wait_s: float = 300.0) -> list[str]:
     """Ask a server that traces its memory (a first SIGUSR2 started it) what it kept since the
-    start (SIGUSR2 again, ``procstat.report_memory_growth``) and return the lines it wrote to its
+    start (SIGUSR2 again, ``realtime.report_memory_growth``) and return the lines it wrote to its
     log."""
     log = srv.folder / "server.log"
     before = log.read_text(errors="replace").count("tracemalloc: traced")
@@ -197,7 +114,7 @@ def _memory_growth(srv, wait_s: float = 300.0) -> list[str]:
         text = log.read_text(errors="replace")
         if text.count("tracemalloc: traced") > before:
             lines = [ln for ln in text.splitlines() if ln.startswith("tracemalloc:")]
-            head = max(i for i, ln in enumerate(lines) if ln.startswith(procstat.REPORT_HEADS))
+            head = max(i for i, ln in enumerate(lines) if ln.startswith(REPORT_HEADS))
             return lines[head + 1 :]
         time.sleep(0.5)
     return ["tracemalloc: no answer from the server"]
@@ -208,6 +125,112 @@ def _job_running(http, base: str, jobs: list[int]) -> bool:
     return any(http.get(f"{base}/api/diagnoses/{j}").json()["state"] in ("queued", "running") for j in jobs[-1:])
 
 
+class _Run:
+    """One soak's bookkeeping against a running server ``srv``: the captures and diagnosis jobs
+    it arms, what it read back, and one row of measurements per minute."""
+
+    def __init__(self, srv, http, folder: Path, diag: str) -> None:
+        self.srv, self.http, self.base, self.folder, self.diag = srv, http, srv.base, folder, diag
+        self.rows: list[dict] = []
+        self.checked: set[str] = set()
+        self.unreadable: list[str] = []
+        self.captures = self.lost = 0
+        self.t_start = time.monotonic()
+        self.next_capture = self.next_diag = self.t_start
+        self.blocks0 = http.get(f"{self.base}/api/state").json()["blocks"]
+        self.jobs: list[int] = []
+
+    def run(self, minutes: float, trace_memory: bool, progress) -> dict:
+        """Minute by minute for ``minutes`` [min]; returns what the memory trace found (nothing
+        without ``trace_memory``)."""
+        memory = {}
+        for minute in range(1, int(np.ceil(minutes)) + 1):
+            diag_in_minute = self._load_until(self.t_start + 60.0 * min(minute, minutes))
+            row = self._measure(minute, diag_in_minute)
+            if trace_memory and minute == 1:
+                os.kill(self.srv.proc.pid, signal.SIGUSR2)  # tracing starts
+            if trace_memory and minute == max(2, math.ceil(minutes / 2)):
+                memory["memory_held_at_half_time"] = _memory_growth(self.srv)
+            self.rows.append(row)
+            progress(_row(row))
+        if trace_memory:
+            memory["memory_growth"] = _memory_growth(self.srv)
+        return memory
+
+    def _load_until(self, end: float) -> bool:
+        """Arm the captures and the diagnosis jobs on their schedule until ``end`` (monotonic
+        [s]); whether a diagnosis ran meanwhile."""
+        diag_in_minute = False
+        while (now := time.monotonic()) < end:
+            if now >= self.next_capture:
+                self.http.post(
+                    f"{self.base}/api/captures",
+                    json={"signals": ["omega", "omega_ref", "u", "x"], "length_s": 2.0, "label": "soak"},
+                ).raise_for_status()
+                self.next_capture += CAPTURE_EVERY_S
+            if now >= self.next_diag:
+                job = self.http.post(f"{self.base}/api/diagnoses", json={"recording": self.diag}).json()
+                self.jobs.append(job["id"])
+                self.next_diag += DIAGNOSIS_EVERY_S
+                diag_in_minute = True
+            diag_in_minute = diag_in_minute or _job_running(self.http, self.base, self.jobs)
+            time.sleep(0.5)
+        return diag_in_minute
+
+    def _measure(self, minute: int, diag_in_minute: bool) -> dict:
+        """The minute's row: the server's process and children, lateness, captures."""
+        st = self.http.get(f"{self.base}/api/state").json()
+        lat = self.http.get(f"{self.base}/api/loop/lateness", params={"blocks": st["blocks"] - self.blocks0}).json()
+        self.blocks0 = st["blocks"]
+        self._check_captures(st["captures"])
+        pid = self.srv.proc.pid
+        children = [p for p in procstat.tree(pid) if p != pid]
+        server = _proc(pid)
+        busy = _job_running(self.http, self.base, self.jobs)
+        row = {
+            "minute": minute,
+            "rss_mb": server["rss"] / 2**20,
+            "fds": server["fds"],
+            "sockets": server["sockets"],
+            "threads": server["threads"],
+            "children_rss_mb": sum(_proc(p)["rss"] for p in children) / 2**20,
+            "children": None if busy else len(children),
+            "lateness_p99_ms": lat.get("p99_ms"),
+            "lateness_max_ms": lat.get("max_ms"),
+            "lateness_max_without_steal_ms": lat.get("max_ms_without_steal"),
+            "host_steal_ms_per_s": lat.get("steal_ms", 0.0) / 60.0,
+            "diagnosis": diag_in_minute,
+            "captures": self.captures,
+            "unreadable": len(self.unreadable),
+            "samples_lost": self.lost,
+            "writer_restarts": st["writer_restarts"],
+        }
+        # what the threads are, at the first minute and whenever their number changes
+        if minute == 1 or row["threads"] != self.rows[-1]["threads"]:
+            row["thread_kinds"] = thread_kinds(self.srv.folder / "server.log", pid)
+        return row
+
+    def _check_captures(self, captures: list[dict]) -> None:
+        """Count the captures finished since the last look and read back each of their recordings."""
+        for c in captures:
+            if c["state"] in FINISHED and c["id"] not in self.checked:
+                self.checked.add(c["id"])
+                self.captures += 1
+                self.lost += c["samples_lost"]
+                for name in c["recordings"]:
+                    self._read_back(self.folder / "recordings" / name)
+
+    def _read_back(self, path: Path) -> None:
+        from stribeck.core.errors import DataError
+        from stribeck.core.recording.mcap_read import read_recording
+
+        try:
+            read_recording(path)
+        except DataError:
+            self.unreadable.append(path.name)
+        path.unlink(missing_ok=True)  # keep the folder small
+
+
 def soak(
     minutes: float = 60.0, seed: int = 0, browser: bool = True, progress=print, trace_memory: bool = False
 ) -> dict:
@@ -215,117 +238,30 @@ def soak(
     minute (tracemalloc), says at half time what it allocated since and still holds
     (``memory_held_at_half_time``), and at the end where that grew in the second half
     (``memory_growth``)."""
-    from stribeck.core.errors import DataError
-    from stribeck.core.recording.mcap_io import read_recording
-
     if threading.current_thread() is threading.main_thread():  # a SIGTERM stops the server too
         signal.signal(signal.SIGTERM, _interrupt)
     rng = random.Random(seed)
     folder = Path(tempfile.mkdtemp(prefix="stribeck-soak-"))
-    diag = _diagnosable(folder / "recordings")
+    diag = diagnosable(folder / "recordings")
     use_browser = browser and Path(CHROMIUM).exists()
     stop = threading.Event()
     http = httpx.Client(timeout=60)  # a loaded machine answers slowly; a slow answer is not the soak's end
-    growth: list[str] | None = None
-    held: list[str] | None = None
     with serve_process(panel=use_browser, folder=folder) as srv, http, _stacks_on_timeout(srv):
-        base = srv.base
-        http.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
-        ws_url = base.replace("http", "ws") + "/ws"
-        workers = [_Clients(ws_url, random.Random(rng.random()), stop) for _ in range(CLIENTS)]
-        workers.append(threading.Thread(target=_params, args=(base, stop), daemon=True))
-        ready = threading.Event()
-        if use_browser:
-            workers.append(threading.Thread(target=_browser, args=(srv.panel, stop, ready), daemon=True))
-        for w in workers:
-            w.start()
+        http.post(f"{srv.base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
+        workers, ready = start_load(srv, rng, stop, use_browser)
         try:
             if use_browser and not ready.wait(180):
                 raise StribeckError(
                     f"the soak's panel browser ({CHROMIUM}) did not connect to {srv.panel} within 180 s"
                 )
-            minutes_out: list[dict] = []
-            checked: set[str] = set()
-            unreadable: list[str] = []
-            captures = lost = 0
-            t_start = time.monotonic()
-            next_capture = next_diag = t_start
-            blocks0 = http.get(f"{base}/api/state").json()["blocks"]
-            jobs: list[int] = []
-            for minute in range(1, int(np.ceil(minutes)) + 1):
-                end = t_start + 60.0 * min(minute, minutes)
-                diag_in_minute = False
-                while (now := time.monotonic()) < end:
-                    if now >= next_capture:
-                        http.post(
-                            f"{base}/api/captures",
-                            json={"signals": ["omega", "omega_ref", "u", "x"], "length_s": 2.0, "label": "soak"},
-                        ).raise_for_status()
-                        next_capture += CAPTURE_EVERY_S
-                    if now >= next_diag:
-                        jobs.append(http.post(f"{base}/api/diagnoses", json={"recording": diag}).json()["id"])
-                        next_diag += DIAGNOSIS_EVERY_S
-                        diag_in_minute = True
-                    diag_in_minute = diag_in_minute or _job_running(http, base, jobs)
-                    time.sleep(0.5)
-                st = http.get(f"{base}/api/state").json()
-                lat = http.get(f"{base}/api/loop/lateness", params={"blocks": st["blocks"] - blocks0}).json()
-                blocks0 = st["blocks"]
-                for c in st["captures"]:
-                    if c["state"] in FINISHED and c["id"] not in checked:
-                        checked.add(c["id"])
-                        captures += 1
-                        lost += c["samples_lost"]
-                        for name in c["recordings"]:
-                            try:
-                                read_recording(folder / "recordings" / name)
-                            except DataError:
-                                unreadable.append(name)
-                            (folder / "recordings" / name).unlink(missing_ok=True)  # keep the folder small
-                pids = procstat.tree(srv.proc.pid)
-                children = [p for p in pids if p != srv.proc.pid]
-                server = _proc(srv.proc.pid)
-                busy = _job_running(http, base, jobs)
-                row = {
-                    "minute": minute,
-                    "rss_mb": server["rss"] / 2**20,
-                    "fds": server["fds"],
-                    "sockets": server["sockets"],
-                    "threads": server["threads"],
-                    "children_rss_mb": sum(_proc(p)["rss"] for p in children) / 2**20,
-                    "children": None if busy else len(children),
-                    "lateness_p99_ms": lat.get("p99_ms"),
-                    "lateness_max_ms": lat.get("max_ms"),
-                    "lateness_max_without_steal_ms": lat.get("max_ms_without_steal"),
-                    "host_steal_ms_per_s": lat.get("steal_ms", 0.0) / 60.0,
-                    "diagnosis": diag_in_minute,
-                    "captures": captures,
-                    "unreadable": len(unreadable),
-                    "samples_lost": lost,
-                    "writer_restarts": st["writer_restarts"],
-                }
-                # what the threads are, at the first minute and whenever their number changes
-                if minute == 1 or row["threads"] != minutes_out[-1]["threads"]:
-                    row["thread_kinds"] = thread_kinds(srv.folder / "server.log", srv.proc.pid)
-                if trace_memory and minute == 1:
-                    os.kill(srv.proc.pid, signal.SIGUSR2)  # tracing starts
-                if trace_memory and minute == max(2, math.ceil(minutes / 2)):
-                    held = _memory_growth(srv)  # what it holds at half time
-                minutes_out.append(row)
-                progress(_row(row))
-            if trace_memory:
-                growth = _memory_growth(srv)
+            run = _Run(srv, http, folder, diag)
+            memory = run.run(minutes, trace_memory, progress)
         finally:  # an error too ends the clients and the browser (its own session: no signal reaches it)
             stop.set()
             for w in workers:
                 w.join(15)
-        sessions = sum(w.sessions for w in workers if isinstance(w, _Clients))
-    out = _summary(minutes_out, sessions, unreadable, use_browser, minutes, seed)
-    if held is not None:
-        out["memory_held_at_half_time"] = held
-    if growth is not None:
-        out["memory_growth"] = growth
-    return out
+        sessions = sum(w.sessions for w in workers if isinstance(w, Clients))
+    return _summary(run.rows, sessions, run.unreadable, use_browser, minutes, seed) | memory
 
 
 def _row(r: dict) -> str:

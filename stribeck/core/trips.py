@@ -8,15 +8,57 @@
   comparisons that score whole runs offline).
 
 Both check non-finite numbers, overspeed, travel beyond the soft limit moving outward, end stop
-contact, following error and net time at the current clamp. :func:`track_start_zone_m` says
-where Track may start a reference without it running the carriage past the soft limit."""
+contact, following error and net time at the current clamp, each check defined once
+(:func:`all_finite`, :func:`moving_outward`, :func:`at_end_stop`, :func:`following_run`,
+:func:`clamp_count`) and inlined into both.
+
+The loop's owner arms the guard with :func:`guard_settings` and reads what it caught with
+:func:`caught_trip`, pure functions of the limits, the rig and the guard's vector.
+:func:`track_start_zone_m` says where Track may start a reference without it running the
+carriage past the soft limit."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+
+# The checks themselves, one definition each: the guard and the scan both inline them.
+@njit(cache=True, inline="always")
+def all_finite(omega, u, theta, fh) -> bool:
+    """velocity ``omega`` [rps], command ``u`` [A], angle ``theta`` [rev] and F_hat ``fh`` [A] are all finite"""
+    return math.isfinite(omega) and math.isfinite(u) and math.isfinite(theta) and math.isfinite(fh)
+
+
+@njit(cache=True, inline="always")
+def moving_outward(x_m, omega, travel_limit_m) -> bool:
+    """the carriage at ``x_m`` [m] is beyond the soft travel limit [m] and ``omega`` [rps] takes it further out"""
+    return abs(x_m) > travel_limit_m and x_m * omega > 0.0
+
+
+@njit(cache=True, inline="always")
+def at_end_stop(theta, stroke_rev) -> bool:
+    """the angle ``theta`` [rev] touches an end stop of the stroke [rev]"""
+    return abs(theta) >= stroke_rev
+
+
+@njit(cache=True, inline="always")
+def following_run(run, err, follow_rps):
+    """The run of samples with |error| > ``follow_rps`` [rps] after this sample's ``err`` [rps]:
+    one longer, or none."""
+    return run + 1 if abs(err) > follow_rps else 0
+
+
+@njit(cache=True, inline="always")
+def clamp_count(sat, u, i_max_A):
+    """The net count of samples at the current clamp after this sample's ``u`` [A]: up one at
+    |u| >= ``i_max_A``, down one off it, floored at 0."""
+    if abs(u) >= i_max_A:
+        return sat + 1
+    return sat - 1 if sat > 0 else sat
 
 
 @njit(cache=True, nogil=True)
@@ -46,26 +88,20 @@ def scan_block(
     run, longest = follow_carry, follow_carry
     s, peak = sat_carry, 0
     for k in range(w.size):
-        wk, uk, xk, th = w[k], u[k], x[k], theta[k]
-        if not (math.isfinite(wk) and math.isfinite(uk) and math.isfinite(th) and math.isfinite(fhat[k])):
+        wk = w[k]
+        if not all_finite(wk, u[k], theta[k], fhat[k]):
             finite = False
         a = abs(wk)
         if a > w_max:
             w_max = a
-        if abs(xk) > travel_limit_m and xk * wk > 0:
+        if moving_outward(x[k], wk, travel_limit_m):
             outward = True
-        if abs(th) >= stroke_rev:
+        if at_end_stop(theta[k], stroke_rev):
             end_stop = True
-        if abs(err[k]) > follow_rps:
-            run += 1
-            if run > longest:
-                longest = run
-        else:
-            run = 0
-        if abs(uk) >= i_max_A:
-            s += 1
-        elif s > 0:
-            s -= 1
+        run = following_run(run, err[k], follow_rps)
+        if run > longest:
+            longest = run
+        s = clamp_count(s, u[k], i_max_A)
         if s > peak:
             peak = s
     return finite, w_max, outward, end_stop, longest, run, peak, s
@@ -135,7 +171,7 @@ def guard_sample(gl, follow_on, run, sat, theta, omega, theta_c, u, fh, err, dt)
     F_hat ``fh`` [A], velocity error ``err`` [rps]; ``run``, ``sat``: the counts before it
     [samples]. Returns (trip code, its value, run, sat)."""
     _, armed, _, w_lim, x_lim, m_per_rev, stroke, e_lim, e_s, i_max, sat_s = gl
-    if not (math.isfinite(omega) and math.isfinite(u) and math.isfinite(theta) and math.isfinite(fh)):
+    if not all_finite(omega, u, theta, fh):
         return TRIP_NON_FINITE, 0.0, run, sat
     if not armed:
         return TRIP_NONE, 0.0, run, sat
@@ -143,24 +179,79 @@ def guard_sample(gl, follow_on, run, sat, theta, omega, theta_c, u, fh, err, dt)
     if a > w_lim:
         return TRIP_OVERSPEED, a, run, sat
     x = theta_c * m_per_rev
-    if abs(x) > x_lim and x * omega > 0.0:
+    if moving_outward(x, omega, x_lim):
         return TRIP_TRAVEL, abs(x), run, sat
-    if abs(theta) >= stroke:
+    if at_end_stop(theta, stroke):
         return TRIP_END_STOP, abs(x), run, sat
     if follow_on:
-        if abs(err) > e_lim:
-            run += 1
-            if run * dt > e_s:
-                return TRIP_FOLLOWING, run * dt, run, sat
-        else:
-            run = 0
-    if abs(u) >= i_max:
-        sat += 1
-    elif sat > 0:
-        sat -= 1
+        run = following_run(run, err, e_lim)
+        if run * dt > e_s:
+            return TRIP_FOLLOWING, run * dt, run, sat
+    sat = clamp_count(sat, u, i_max)
     if sat * dt > sat_s:
         return TRIP_SATURATION, sat * dt, run, sat
     return TRIP_NONE, 0.0, run, sat
+
+
+NON_FINITE_DETAIL = "a non-finite number in the rig or the controller"
+
+
+@dataclass(frozen=True, slots=True)
+class Trip:
+    """A trip the guard caught (or a non-finite state it could not see)."""
+
+    reason: str
+    """one of TRIP_REASONS' values"""
+    detail: str
+    """what crossed which limit, with the value at the sample that crossed it"""
+    at_s: float | None
+    """the time of that sample [s]; None: now (a non-finite state after the block)"""
+
+
+def guard_settings(limits, rig, driving: bool, follow: bool) -> tuple[float, ...]:
+    """The values of ``guard[G_ON:G_RUN]``: the non-finite check always, the motion trips while
+    ``driving`` (something moves the rig), the following error with ``follow`` (no activity
+    drives it; the kernel leaves it out in open loop). ``limits``: a
+    :class:`stribeck.core.params.TripLimits`; ``rig``: the rig's parameters."""
+    return (
+        1.0,
+        float(driving),
+        float(follow),
+        limits.overspeed_rps,
+        limits.travel_limit_m,
+        rig.travel_m_per_rev,
+        rig.stroke_rev,
+        limits.following_error_rps,
+        limits.following_error_s,
+        rig.i_max_A,
+        limits.saturation_s,
+    )
+
+
+def trip_detail(code: int, value: float, limits, i_max_A: float) -> str:
+    """What crossed which limit, with ``value`` (the guard's) at the sample that crossed it."""
+    if code == TRIP_OVERSPEED:
+        return f"|omega| {value:.3f} rps > {limits.overspeed_rps} rps"
+    if code == TRIP_TRAVEL:
+        return f"|x| {value:.4f} m beyond the soft limit {limits.travel_limit_m} m, moving outward"
+    if code == TRIP_END_STOP:
+        return f"end stop contact at |x| {value:.4f} m"
+    if code == TRIP_FOLLOWING:
+        return f"|omega_ref - omega| > {limits.following_error_rps} rps for {value:.2f} s"
+    return f"current at the {i_max_A} A clamp for a net {value:.2f} s"
+
+
+def caught_trip(guard: np.ndarray, dt_s: float, limits, i_max_A: float, state_finite: bool = True) -> Trip | None:
+    """The trip in ``guard`` after a block (None: none), its sample's time from the step ``dt_s``
+    [s]. ``state_finite``: the rig's and the controller's state after the block are finite (a
+    non-finite one trips now, even where no sample caught it)."""
+    code = int(guard[G_CODE])
+    at_s = float(guard[G_K]) * dt_s
+    if code == TRIP_NON_FINITE or not state_finite:
+        return Trip(TRIP_REASONS[TRIP_NON_FINITE], NON_FINITE_DETAIL, at_s if code == TRIP_NON_FINITE else None)
+    if code == TRIP_NONE:
+        return None
+    return Trip(TRIP_REASONS[code], trip_detail(code, float(guard[G_VALUE]), limits, i_max_A), at_s)
 
 
 TRACK_START_MARGIN_M = 0.01

@@ -25,7 +25,15 @@ from stribeck.core.params import (
 from stribeck.core.reference import make_reference
 from stribeck.core.standin import make_effect
 from stribeck.core.standin.scenarios import build_standin
-from stribeck.server.commands import AdaptationPatch, ParamsPatch, adaptation_refusal, informed_refusal, pruned_refusal
+from stribeck.server.commands import (
+    AdaptationPatch,
+    GainsPatch,
+    NetworkPatch,
+    ParamsPatch,
+    adaptation_refusal,
+    informed_refusal,
+    pruned_refusal,
+)
 
 
 def _default_gains() -> dict:
@@ -113,59 +121,74 @@ def adaptation_from_doc(doc: dict) -> AdaptationSettings:
 
 def apply_patch(s: LiveSettings, p: ParamsPatch) -> LiveSettings:
     """A new LiveSettings with ``p`` merged in; raises core's ParameterError if the merged
-    values are inconsistent (nothing is changed then: settings are immutable)."""
-    out = {}
-    if p.controller is not None:
-        out["controller"] = p.controller
-    controller = out.get("controller", s.controller)
+    values are inconsistent (nothing is changed then: settings are immutable). The parts are
+    merged in the order below, so the first inconsistent one is the one reported."""
+    controller = p.controller if p.controller is not None else s.controller
     why = informed_refusal(controller, s.informed is not None) or adaptation_refusal(p.adaptation, controller)
     if why:
         raise ParameterError(why)
-    a = s.adaptation
-    if controller != s.controller:  # the switch belongs to nfl_adaptive: on with it, off without
-        a = replace(a, enabled=controller == "nfl_adaptive")
-    if p.adaptation is not None:
-        a = adaptation_after(a, p.adaptation)
-        if p.adaptation.W2_A is not None:  # into the bounds, as the loop takes them
-            out["adapted_W2_A"] = tuple(float(v) for v in np.clip(p.adaptation.W2_A, a.W2_min_A, a.W2_max_A))
-    if a != s.adaptation:
-        out["adaptation"] = a
+    out: dict = {"controller": controller} if p.controller is not None else {}
+    out |= _adaptation_part(s, p.adaptation, controller)
     if p.gains is not None:
-        gains = dict(s.gains)
-        for name in ("pid", "pi", "nfl", "nfl_adaptive", "lugre"):
-            part = getattr(p.gains, name)
-            if part is not None:
-                gains[name] = _set(gains[name], part.model_dump())
-        out["gains"] = gains
+        out["gains"] = _gains_after(s.gains, p.gains)
     if p.network is not None:
-        w = s.weights
-        n = p.network
-        why = pruned_refusal(n, w.mask)
-        if why:
-            raise ParameterError(why)
-        arrays = {
-            "W1": np.array(n.W1 if n.W1 is not None else w.W1, dtype=float),
-            "W2": np.array(n.W2 if n.W2 is not None else w.W2, dtype=float),
-            "mask": np.array(n.mask if n.mask is not None else w.mask, dtype=int),
-        }
-        for it in n.items or ():
-            arrays[it.which][(it.row,) if it.col is None else (it.row, it.col)] = it.value
-        out["weights"] = make_weights(arrays["W1"], arrays["W2"], arrays["mask"])
-        if not np.array_equal(out["weights"].W2, w.W2) and (p.adaptation is None or p.adaptation.W2_A is None):
-            out["adapted_W2_A"] = None  # a new network: nfl_adaptive goes on from its W2
+        out |= _network_part(s.weights, p.network, p.adaptation)
     if p.reference is not None:
         out["reference_doc"] = p.reference.model_dump()
         _ = replace(s, reference_doc=out["reference_doc"]).reference  # builds it: validates
-    if p.speed is not None:
-        out["speed"] = p.speed
-    if p.u_ref_A is not None:
-        out["u_ref_A"] = p.u_ref_A
+    out |= {k: getattr(p, k) for k in ("speed", "u_ref_A") if getattr(p, k) is not None}
     if p.limits is not None:
         out["limits"] = _set(s.limits, p.limits.model_dump())
     if p.rig is not None:
         out["rig_doc"] = p.rig.model_dump(exclude_none=True)
         _standin(json.dumps(out["rig_doc"], sort_keys=True))  # builds it: validates
     return replace(s, **out)
+
+
+def _adaptation_part(s: LiveSettings, pa: AdaptationPatch | None, controller: str) -> dict:
+    """The adaptation after the patch ``pa`` with ``controller`` the one after it: its switch
+    belongs to nfl_adaptive (on with it, off without), and weights the patch gives go into the
+    bounds, as the loop takes them."""
+    out: dict = {}
+    a = s.adaptation
+    if controller != s.controller:
+        a = replace(a, enabled=controller == "nfl_adaptive")
+    if pa is not None:
+        a = adaptation_after(a, pa)
+        if pa.W2_A is not None:
+            out["adapted_W2_A"] = tuple(float(v) for v in np.clip(pa.W2_A, a.W2_min_A, a.W2_max_A))
+    if a != s.adaptation:
+        out["adaptation"] = a
+    return out
+
+
+def _gains_after(gains: dict, pg: GainsPatch) -> dict:
+    """Each controller's gains with the patch's values for it."""
+    gains = dict(gains)
+    for name in ("pid", "pi", "nfl", "nfl_adaptive", "lugre"):
+        part = getattr(pg, name)
+        if part is not None:
+            gains[name] = _set(gains[name], part.model_dump())
+    return gains
+
+
+def _network_part(w: NetworkWeights, n: NetworkPatch, pa: AdaptationPatch | None) -> dict:
+    """The weights ``w`` with the patch's matrices, then its element edits, in order; a new W2
+    restarts nfl_adaptive from it, unless the patch's adaptation gives its weights."""
+    why = pruned_refusal(n, w.mask)
+    if why:
+        raise ParameterError(why)
+    arrays = {
+        "W1": np.array(n.W1 if n.W1 is not None else w.W1, dtype=float),
+        "W2": np.array(n.W2 if n.W2 is not None else w.W2, dtype=float),
+        "mask": np.array(n.mask if n.mask is not None else w.mask, dtype=int),
+    }
+    for it in n.items or ():
+        arrays[it.which][(it.row,) if it.col is None else (it.row, it.col)] = it.value
+    out: dict = {"weights": make_weights(arrays["W1"], arrays["W2"], arrays["mask"])}
+    if not np.array_equal(out["weights"].W2, w.W2) and (pa is None or pa.W2_A is None):
+        out["adapted_W2_A"] = None  # a new network: nfl_adaptive goes on from its W2
+    return out
 
 
 def settings_doc(s: LiveSettings) -> dict:

@@ -1,5 +1,5 @@
 """``stribeck serve``: the loop, the API and the page (handed in by the entry point), in one process.
-Ctrl-C or SIGTERM stops uvicorn, whose lifespan stops the loop thread; the ports are freed."""
+Ctrl-C or SIGTERM stops uvicorn, whose lifespan stops the loop (its thread or process); the ports are freed."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 import uvicorn
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
-from stribeck.server import procstat
+from stribeck.server import realtime
 from stribeck.server.app import ServeConfig, create_app
 
 WS_MAX_BYTES = 2 * 1024 * 1024
@@ -83,12 +83,12 @@ def serve(args, panel=None) -> int:
     # a short switch interval lets the loop thread take the interpreter back promptly
     # from the API's threads, keeping block lateness well under a millisecond
     sys.setswitchinterval(0.0005)
-    procstat.limit_arenas()  # before the server's threads start (see the README's soak)
-    procstat.fix_mmap_threshold()
+    realtime.limit_arenas()  # before the server's threads start, which would each take an arena
+    realtime.fix_mmap_threshold()
     if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` writes every thread's stack to stderr
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     if hasattr(signal, "SIGUSR2"):  # `kill -USR2 PID` starts tracemalloc, then says what it kept
-        signal.signal(signal.SIGUSR2, procstat.report_memory_growth)
+        signal.signal(signal.SIGUSR2, realtime.report_memory_growth)
     token = args.token or os.environ.get("STRIBECK_TOKEN") or None
     cfg = ServeConfig(
         host=args.host,

@@ -1,7 +1,9 @@
-"""What a process tree costs, from /proc (Linux): CPU time per process and per thread, and the
-time each thread spent runnable but waiting for a CPU (``schedstat``). For the benchmarks: they
-tell the interpreter lock (a thread on a CPU, the loop still late) from the scheduler (the
-loop's thread waiting for a CPU)."""
+"""What the loop and the server need at run time to keep the loop's time: the real-time
+scheduling class, OS thread names, the C heap's settings, the cyclic collector's freeze, and
+the two procfs clocks the loop reads on every block (its own wait for a CPU, the hypervisor's
+steal) to tell its lateness from CPU time taken away from it. Linux; elsewhere each call does
+nothing and says so. The benchmarks' /proc measurements live in :mod:`stribeck.bench.procstat`;
+the figures behind each setting are in docs/performance.md."""
 
 from __future__ import annotations
 
@@ -12,7 +14,8 @@ import sys
 import threading
 from pathlib import Path
 
-_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+"""the unit of /proc's CPU times [s]"""
 
 
 class _Counter:
@@ -70,55 +73,11 @@ class StealClock(_Counter):
     path = "/proc/stat"
 
     def _parse(self, head: bytes) -> float:
-        return int(head.split(b"\n", 1)[0].split()[8]) * _TICK_S
-
-
-def tree(pid: int) -> list[int]:
-    """``pid`` and all its descendants."""
-    children: dict[int, list[int]] = {}
-    for p in Path("/proc").iterdir():
-        if p.name.isdigit():
-            try:
-                ppid = int((p / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(ppid, []).append(int(p.name))
-    out, todo = [], [pid]
-    while todo:
-        q = todo.pop()
-        out.append(q)
-        todo += children.get(q, [])
-    return out
-
-
-def cpu_s(pids: list[int]) -> float:
-    """User + system CPU time of these processes so far [s] (processes gone count 0)."""
-    total = 0.0
-    for pid in pids:
-        try:
-            f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += (int(f[11]) + int(f[12])) * _TICK_S
-    return total
-
-
-def threads(pids: list[int]) -> dict[tuple[int, int], tuple[str, float, float]]:
-    """(pid, tid) -> (thread name, CPU time [s], time runnable but waiting for a CPU [s])."""
-    out = {}
-    for pid in pids:
-        for t in Path(f"/proc/{pid}/task").glob("*"):
-            try:
-                run_ns, wait_ns, _ = (int(x) for x in (t / "schedstat").read_text().split())
-                name = (t / "comm").read_text().strip()
-            except (OSError, ValueError):
-                continue
-            out[(pid, int(t.name))] = (name, run_ns * 1e-9, wait_ns * 1e-9)
-    return out
+        return int(head.split(b"\n", 1)[0].split()[8]) * CLOCK_TICK_S
 
 
 def name_thread(name: str) -> None:
-    """Give the calling thread an OS name (``top -H``, py-spy and :func:`threads` show it)."""
+    """Give the calling thread an OS name (``top -H``, py-spy and /proc show it)."""
     with contextlib.suppress(AttributeError):  # no C library, or no prctl
         _LIBC.prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
 
@@ -161,8 +120,9 @@ def _libc():
 _LIBC = _libc()
 _TRIM = getattr(_LIBC, "malloc_trim", None)  # glibc's; not in musl or macOS
 _M_ARENA_MAX = -8
-_M_MMAP_THRESHOLD = -3
 """mallopt's parameter for the most arenas (glibc's malloc.h)"""
+_M_MMAP_THRESHOLD = -3
+"""mallopt's parameter for the size from which an allocation is mapped on its own (malloc.h)"""
 
 
 def limit_arenas(n: int = 2) -> bool:
@@ -180,8 +140,8 @@ def fix_mmap_threshold(nbytes: int = 1 << 20) -> bool:
     """Allocations of ``nbytes`` or more get pages of their own (mmap), handed back to the kernel
     when freed, from now on. glibc starts at 128 KiB but raises the threshold each time such a
     block is freed, up to 32 MiB: after that a diagnosis's result or a recording read back (tens
-    of MB of arrays) comes from the heap, and the heap keeps the space (the soak's RSS swung by
-    10-40 MB). A fixed threshold also ends that adjustment. False where there is no ``mallopt``."""
+    of MB of arrays) comes from the heap, and the heap keeps the space, so RSS swings by tens of
+    MB. A fixed threshold also ends that adjustment. False where there is no ``mallopt``."""
     mallopt = getattr(_LIBC, "mallopt", None)
     return bool(mallopt is not None and mallopt(_M_MMAP_THRESHOLD, int(nbytes)))
 
@@ -190,7 +150,7 @@ def trim_heap() -> bool:
     """Hand the heap's free pages back to the kernel (glibc's ``malloc_trim(0)``); False where
     the C library cannot. The server's websocket churn frees megabytes a minute that glibc's
     arenas keep mapped: without this the process's RSS creeps up although nothing leaks (the
-    interpreter's traced allocations stay flat; see the README's soak)."""
+    interpreter's traced allocations stay flat)."""
     if _TRIM is None:
         return False
     _TRIM(0)
@@ -199,21 +159,21 @@ def trim_heap() -> bool:
 
 def freeze_heap() -> None:
     """Collect once, then move every object alive now out of the cyclic collector's reach
-    (``gc.freeze``). What a process imports (torch, numba, pydantic, viser: 200 000 objects)
-    is alive for good, yet each full collection walked it all: 60-200 ms, taken by whichever
-    thread happened to allocate, the loop's included. The rare 20-93 ms late blocks of
-    bench-server were these; frozen, a full collection walks only what was made since."""
+    (``gc.freeze``). What a process imports (torch, numba, pydantic, viser: some 200 000
+    objects) is alive for good, yet each full collection walked it all, tens of milliseconds
+    taken by whichever thread happened to allocate, the loop's included; frozen, a full
+    collection walks only what was made since."""
     gc.collect()
     gc.freeze()
 
 
 def freeze_after_full_collections() -> None:
     """After every full collection, freeze its survivors too (for the loop's process): a full
-    collection then walks only what was made since the last one. What the first blocks load
-    (numba's typing modules, 70 000 objects) made each full collection 20-40 ms again, taken
-    by the loop's own thread (``late_block`` events with ``other_ms`` of that size). The price:
-    an object that survives a full collection and later dies in a reference cycle is never
-    freed; the loop process makes its per-block objects and drops them long before."""
+    collection then walks only what was made since the last one, since what the first blocks
+    load (numba's typing modules) would otherwise make each full collection cost the loop's own
+    thread tens of milliseconds (``late_block`` events with ``other_ms`` of that size). The
+    price: an object that survives a full collection and later dies in a reference cycle is
+    never freed; the loop process makes its per-block objects and drops them long before."""
 
     def frozen(phase: str, info: dict) -> None:
         if phase == "stop" and info["generation"] == 2:
@@ -228,7 +188,7 @@ TRACE_FRAMES = 6
 """traceback depth of the traces :func:`report_memory_growth` starts"""
 
 
-_SNAPSHOTS: list = []
+_SNAPSHOTS: list = []  # the last report's snapshot: the signal handler has no object to keep it on
 REPORT_HEADS = ("tracemalloc: held since the start", "tracemalloc: grown since the last report")
 """the first line of each report of :func:`report_memory_growth` (the second, the later ones)"""
 

@@ -22,8 +22,9 @@ from pydantic import ValidationError
 from stribeck.core.errors import DataError, StribeckError
 from stribeck.server import commands as cm
 from stribeck.server.hub import Hub
-from stribeck.server.loop_thread import CommandError
-from stribeck.server.paramsets import ParamSets
+from stribeck.server.loop.thread import CommandError
+from stribeck.server.services.paramsets import ParamSets
+from stribeck.server.state import LoopState
 
 TOKEN_NEEDED = "this server needs the token: enter it under Experiment > Access"
 
@@ -110,13 +111,14 @@ class Ctx:
         self.patch(client, **(doc if part is None else {part: doc[part]}))
 
     # --- the server's state --------------------------------------------------------------
-    def state(self) -> dict:
-        """The loop's latest snapshot (do not mutate)."""
+    def state(self) -> LoopState | None:
+        """The loop's latest snapshot (None before its first block)."""
         return self.hub.state()
 
     def current(self, what: str):
         """A live setting by its dotted path (``gains.nfl.kp``), None if absent."""
-        node = self.state().get("params", {})
+        st = self.state()
+        node = st.params if st is not None else {}
         for part in what.split("."):
             if not isinstance(node, dict) or part not in node:
                 return None

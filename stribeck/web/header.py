@@ -6,6 +6,7 @@ from __future__ import annotations
 import html
 
 from stribeck.core.standin.scenarios import load_scenario
+from stribeck.server.state import LoopState
 from stribeck.web.context import Ctx
 from stribeck.web.inputs import Html
 
@@ -27,23 +28,25 @@ def speed_text(speed: object) -> str:
     return "max" if str(speed) == "max" else f"x{speed}"
 
 
-def status_html(st: dict, rig: str = "rig: nominal") -> str:
-    if not st:
+def status_html(st: LoopState | None, rig: str = "rig: nominal") -> str:
+    if st is None:
         return "<div style='font-size:13px'>waiting for the loop</div>"
-    act = f" ({st['activity']})" if st.get("activity") else ""
-    p = st.get("params") or {}
+    act = f" ({st.activity})" if st.activity else ""
+    p = st.params or {}
     return (
         "<div style='font-size:13px' data-display='status'>"
-        f"mode <b data-display='status-mode'>{html.escape(st['mode'])}{act}</b>"
-        f" &middot; running now: <b data-display='running-now'>{html.escape(str(st['controller']))}</b>"
+        f"mode <b data-display='status-mode'>{html.escape(st.mode)}{act}</b>"
+        f" &middot; running now: <b data-display='running-now'>{html.escape(str(st.controller))}</b>"
         f" &middot; for Track: <b>{html.escape(str(p.get('controller', '-')))}</b>"
-        f" &middot; speed <b data-display='speed'>{html.escape(speed_text(st['speed']))}</b>"
+        f" &middot; speed <b data-display='speed'>{html.escape(speed_text(st.speed))}</b>"
         f"<br>{html.escape(rig)}</div>"
     )
 
 
-def display_html(st: dict) -> str:
-    sig = st.get("signals", {})
+def display_html(st: LoopState | None, browsers: int = 0) -> str:
+    """The numeric displays; "-" for each value before the loop's first state."""
+    sig = st.signals if st is not None else {}
+    v = (lambda name: getattr(st, name)) if st is not None else (lambda name: None)
 
     def f(v, fmt="{:.3f}"):
         return "-" if v is None else fmt.format(v)
@@ -52,15 +55,15 @@ def display_html(st: dict) -> str:
         ("omega [rps]", f(sig.get("omega")), "omega_ref [rps]", f(sig.get("omega_ref"))),
         ("error [rps]", f(sig.get("error")), "u [A]", f(sig.get("u"), "{:.4f}")),
         ("x [m]", f(sig.get("x"), "{:.4f}"), "F_hat [A]", f(sig.get("friction_hat"), "{:.4f}")),
-        ("RMS last cycle [rps]", f(st.get("cycle_rms_rps")), "mean RMS [rps]", f(st.get("mean_cycle_rms_rps"))),
-        ("cycles", str(st.get("cycles", 0)), "t [s]", f(st.get("sim_time_s"), "{:.2f}")),
+        ("RMS last cycle [rps]", f(v("cycle_rms_rps")), "mean RMS [rps]", f(v("mean_cycle_rms_rps"))),
+        ("cycles", str(v("cycles") or 0), "t [s]", f(v("sim_time_s"), "{:.2f}")),
         (
             "real-time factor",
-            f(st.get("realtime_factor"), "{:.2f}"),
+            f(v("realtime_factor"), "{:.2f}"),
             "lateness p99 [ms]",
-            f(st.get("lateness_p99_ms"), "{:.2f}"),
+            f(v("lateness_p99_ms"), "{:.2f}"),
         ),
-        ("browsers", str(st.get("browsers", 0)), "mode", st.get("mode", "-")),
+        ("browsers", str(browsers), "mode", v("mode") or "-"),
     ]
     ids = {
         "omega [rps]": "omega",
@@ -82,14 +85,16 @@ def display_html(st: dict) -> str:
 class Header:
     def __init__(self, ctx: Ctx, gui) -> None:
         gui.add_markdown("**stribeck** - simulated robot drive with friction")
-        self.status = Html(gui, status_html({}))
-        self.display = Html(gui, display_html({}))
+        self.status = Html(gui, status_html(None))
+        self.display = Html(gui, display_html(None))
+        self.browsers = 0
+        """pages open on the panel now (the panel sets it before each sync)"""
         self._rig_key: object = None
         self._rig = rig_text(None)
 
-    def sync(self, st: dict) -> None:
-        rig = (st.get("params") or {}).get("rig")
+    def sync(self, st: LoopState) -> None:
+        rig = (st.params or {}).get("rig")
         if rig != self._rig_key:
             self._rig_key, self._rig = rig, rig_text(rig)
         self.status.content = status_html(st, self._rig)
-        self.display.content = display_html(st)
+        self.display.content = display_html(st, self.browsers)

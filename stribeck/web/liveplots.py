@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import viser.uplot as up
 
+from stribeck.server.state import LoopState
 from stribeck.web.inputs import Html
 from stribeck.web.plots import AXES, PADDING, RollingEnvelope, live_plot, soft_range
 
@@ -70,11 +71,11 @@ class LivePlots:
         self._fresh = False
         self._trip_at: float | None = None
 
-    def sync(self, st: dict, blocks: list) -> None:
+    def sync(self, st: LoopState, blocks: list) -> None:
         """New blocks (seq, trace) from the hub, and the state snapshot."""
         for _, tr in blocks:
             self._env.add(tr["t"], tr.signals)
-        trip = st.get("trip")
+        trip = st.trip
         trip_at = float(trip["at_s"]) if trip else None
         self._fresh = self._fresh or bool(blocks) or trip_at != self._trip_at
         self._trip_at = trip_at
@@ -91,8 +92,8 @@ class LivePlots:
                 band = np.zeros(x.size) if trip_at is None else (x >= trip_at - self._env.width).astype(float)
                 # float32: half the bytes, and finer than the pixels
                 plot.data = tuple(a.astype(np.float32) for a in (x - self._env.t_end, *ys, band))
-        rms = st.get("cycle_rms_history_rps") or []
-        if (len(rms), st.get("mode")) != self._rms_key:
-            self._rms_key = (len(rms), st.get("mode"))
+        rms = st.cycle_rms_history_rps or []
+        if (len(rms), st.mode) != self._rms_key:
+            self._rms_key = (len(rms), st.mode)
             if rms:
                 self.rms_plot.data = (np.arange(1, len(rms) + 1, dtype=float), np.asarray(rms, float))

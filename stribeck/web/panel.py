@@ -1,10 +1,9 @@
 """The COCKPIT panel, built with viser, one module per part (as nerfstudio's viewer is): the
 header (:mod:`stribeck.web.header`), the safety panel (:mod:`stribeck.web.safety`), the tabs
-(:mod:`stribeck.web.experiment`, :mod:`stribeck.web.gains`, :mod:`stribeck.web.network`,
-:mod:`stribeck.web.trace`, :mod:`stribeck.web.sets`, :mod:`stribeck.web.diagnose`,
-:mod:`stribeck.web.sweeps`), the live plots (:mod:`stribeck.web.liveplots`) and the 3-D rig
-(:mod:`stribeck.web.scene`). Each builds its widgets from a shared
-:class:`stribeck.web.context.Ctx` and, where it shows live values, has a ``sync(state)``.
+(:mod:`stribeck.web.tabs`: experiment, gains, network, trace, sets, diagnose, sweeps), the live
+plots (:mod:`stribeck.web.liveplots`) and the 3-D rig (:mod:`stribeck.web.scene`). Each builds its
+widgets from a shared :class:`stribeck.web.context.Ctx` and, where it shows live values, has a
+``sync(state)``.
 
 Threads: viser runs its own event loop thread and calls plain ``def`` callbacks on its
 thread pool; callbacks only submit commands (see :mod:`stribeck.web.context`). One sync thread
@@ -23,25 +22,25 @@ from pathlib import Path
 
 import viser
 
-from stribeck.server.diagnoses import Diagnoses
 from stribeck.server.hub import Hub
-from stribeck.server.procstat import name_thread
-from stribeck.server.sweeps import SweepJobs
+from stribeck.server.realtime import name_thread
+from stribeck.server.services.diagnoses import Diagnoses
+from stribeck.server.services.sweeps import SweepJobs
 from stribeck.web.browsers import limit_browsers
 from stribeck.web.context import Ctx
-from stribeck.web.diagnose import DiagnoseTab
-from stribeck.web.experiment import ExperimentTab
-from stribeck.web.gains import GainsTab
 from stribeck.web.header import Header
 from stribeck.web.labels import name_inputs
 from stribeck.web.liveplots import LivePlots
-from stribeck.web.network import NetworkTab
 from stribeck.web.safety import SafetyPanel
 from stribeck.web.scene import RigScene
-from stribeck.web.sets import SetsTab
 from stribeck.web.style import install as install_style
-from stribeck.web.sweeps import SweepsTab
-from stribeck.web.trace import TraceTab
+from stribeck.web.tabs.diagnose import DiagnoseTab
+from stribeck.web.tabs.experiment import ExperimentTab
+from stribeck.web.tabs.gains import GainsTab
+from stribeck.web.tabs.network import NetworkTab
+from stribeck.web.tabs.sets import SetsTab
+from stribeck.web.tabs.sweeps import SweepsTab
+from stribeck.web.tabs.trace import TraceTab
 
 log = logging.getLogger("stribeck.panel")
 
@@ -156,18 +155,18 @@ class Panel:
 
     def _sync_once(self) -> None:
         st = self.hub.state()
-        if not st:
+        if st is None:
             return
         blocks, _ = self.hub.since(self._seq, newest=PLOT_BLOCKS)
         if blocks:
             self._seq = blocks[-1][0]
-        st = {**st, "browsers": len(self.server.get_clients())}
+        self.header.browsers = len(self.server.get_clients())
         with self.server.atomic():
             for view in self._views:
                 view.sync(st)
             self.plots.sync(st, blocks)
-            self.scene.show_trip(bool(st.get("trip")))
-            sig = st.get("signals", {})
+            self.scene.show_trip(bool(st.trip))
+            sig = st.signals
             self._tick += 1
             if sig and self.experiment.animate.value and self._tick % SCENE_EVERY == 0:
                 stuck = abs(sig.get("omega", 0.0)) < self._band_rps

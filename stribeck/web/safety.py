@@ -8,6 +8,7 @@ from __future__ import annotations
 import html
 
 from stribeck.server import commands as cm
+from stribeck.server.state import LoopState
 from stribeck.web.context import Ctx
 from stribeck.web.inputs import Html
 
@@ -40,8 +41,8 @@ class SafetyPanel:
         self._trip: object = None
         """the trip last shown (None: none)"""
 
-    def sync(self, st: dict) -> None:
-        trip = st.get("trip")
+    def sync(self, st: LoopState) -> None:
+        trip = st.trip
         if trip == self._trip:  # a message to every browser only when it changes
             return
         self._trip = trip

@@ -107,7 +107,7 @@ def run_case(case: dict) -> dict:
     sd = build_standin(None, tuple(case["effects"]), seed=case["seed"])
     tr = record(case["protocol"], sd, seed=case["seed"])  # no labels: the diagnosis is not told
     t0 = time.perf_counter()
-    doc = diagnose(tr, closed_loop=False)
+    doc = diagnose(tr, closed_loop=False).to_json()
     elapsed = time.perf_counter() - t0
     by_name = {e["name"]: e for e in doc["effects"]}
     truth = [e.name for e in case["effects"]]

@@ -50,7 +50,7 @@ def load(path: str | Path) -> Trace:
     if not path.is_file():
         raise DataError(f"{path}: no such file")
     if path.suffix.lower() == ".mcap":
-        from stribeck.core.recording.mcap_io import csv_meta, read_recording
+        from stribeck.core.recording.mcap_read import csv_meta, read_recording
 
         rec = read_recording(path)
         return Trace(dict(rec.trace.signals), csv_meta(rec))

@@ -101,36 +101,43 @@ def locations(rec: Recording, r: np.ndarray, top: int = 5) -> dict:
     return {"all": out, "top": [{"where": e["where"], "kind": e["kind"], "share": e["share"]} for e in ranked[:top]]}
 
 
-def not_excited(rec: Recording) -> list[dict]:
-    """Effects this recording cannot reveal, with the reason."""
+def _missing_channels(rec: Recording) -> list[tuple[str, str]]:
+    """The effects whose channel the recording lacks: (name, why)."""
     out = []
-
-    def no(name, why):
-        out.append({"name": name, "why": why})
-
     if rec.i is None:
-        no("current_lag", "no measured current (column i)")
-        no("time_delay", "no measured current (column i): a delay would look like a lag")
+        out += [("current_lag", "no measured current (column i)"),
+                ("time_delay", "no measured current (column i): a delay would look like a lag")]  # fmt: skip
     if rec.theta is None or rec.x is None:
-        no("string_compliance", "needs both the motor angle theta and the carriage position x")
-        no("backlash", "needs both the motor angle theta and the carriage position x")
+        why = "needs both the motor angle theta and the carriage position x"
+        out += [("string_compliance", why), ("backlash", why)]
     if rec.theta is None:
-        no("cogging", "no motor angle (column theta)")
-        no("velocity_sensing", "no motor angle (column theta) to check the velocity against")
+        out += [("cogging", "no motor angle (column theta)"),
+                ("velocity_sensing", "no motor angle (column theta) to check the velocity against")]  # fmt: skip
     elif np.ptp(rec.theta) < 2.0:
-        no("cogging", f"the motor turned {np.ptp(rec.theta):.2f} rev: too little for a ripple per rev")
+        out.append(("cogging", f"the motor turned {np.ptp(rec.theta):.2f} rev: too little for a ripple per rev"))
+    return out
+
+
+def _too_little(rec: Recording) -> list[tuple[str, str]]:
+    """The effects the recording's motion does not excite: (name, why)."""
+    out = []
     x = rec.position_m
     if x is None or np.ptp(x) < 0.02:
-        no("position_friction", "the carriage did not travel 2 cm")
+        out.append(("position_friction", "the carriage did not travel 2 cm"))
     if rec.t[-1] - rec.t[0] < 20.0:
-        no("thermal_drift", "shorter than 20 s")
+        out.append(("thermal_drift", "shorter than 20 s"))
     if np.mean(np.abs(rec.omega) > 1.0) < 0.1:
-        no("thermal_drift", "too little time above 1 rps for the viscous term")
+        out.append(("thermal_drift", "too little time above 1 rps for the viscous term"))
     if np.std(rec.domega) < 5.0:
-        no("payload", "too little acceleration to see inertia")
+        out.append(("payload", "too little acceleration to see inertia"))
     flips = int(np.sum(np.diff(np.sign(rec.omega[rec.moving])) != 0))
     if flips < 4:
-        no("dynamic_friction", f"{flips} velocity reversals: bristle effects show at reversals")
+        out.append(("dynamic_friction", f"{flips} velocity reversals: bristle effects show at reversals"))
     if min(np.mean(rec.omega > 0.02), np.mean(rec.omega < -0.02)) < 0.05:
-        no("direction_asymmetry", "the drive moved (almost) only one way")
+        out.append(("direction_asymmetry", "the drive moved (almost) only one way"))
     return out
+
+
+def not_excited(rec: Recording) -> list[dict]:
+    """Effects this recording cannot reveal, with the reason."""
+    return [{"name": name, "why": why} for name, why in (*_missing_channels(rec), *_too_little(rec))]

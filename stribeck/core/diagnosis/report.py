@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from stribeck.core.diagnosis.data import METRIC_LOWPASS_HZ
+from stribeck.core.diagnosis.result import Series
 
 
 def _f(v, fmt="{:.3g}"):
@@ -108,9 +109,9 @@ def _thin(idx: np.ndarray) -> np.ndarray:
 
 
 def _residual_scatter(s, ax, x, xlabel):
-    sel = _thin(np.flatnonzero(s["moving"] & ~s["fit"]))
+    sel = _thin(np.flatnonzero(s.moving & ~s.fit))
     for key, c, lab in (("u_nominal", BEFORE, "u - u_nominal"), ("u_after", AFTER, "u - u_after")):
-        ax.scatter(x[sel], (s["u"] - s[key])[sel], s=2, alpha=0.15, color=c, lw=0, label=lab, rasterized=True)
+        ax.scatter(x[sel], (s.u - getattr(s, key))[sel], s=2, alpha=0.15, color=c, lw=0, label=lab, rasterized=True)
     ax.set(xlabel=xlabel, ylabel="current residual [A]")
     ax.legend(markerscale=6, loc="upper right")
 
@@ -125,17 +126,17 @@ def _zoom(t: np.ndarray, score: np.ndarray) -> slice:
 
 
 def _fig_velocity(s, ax):
-    _residual_scatter(s, ax, s["omega"], "velocity omega [rps]")
+    _residual_scatter(s, ax, s.omega, "velocity omega [rps]")
     ax.set_title("Current residual against velocity (held-out, moving samples)")
 
 
 def _fig_position(s, ax):
     from stribeck.core.diagnosis.data import TRAVEL_M_PER_REV
 
-    if s.get("x") is not None:
-        x, what = s["x"], "carriage position x [m]"
-    elif s.get("theta") is not None:
-        x, what = s["theta"] * TRAVEL_M_PER_REV, f"position theta * {TRAVEL_M_PER_REV:.6f} m/rev [m]"
+    if s.x is not None:
+        x, what = s.x, "carriage position x [m]"
+    elif s.theta is not None:
+        x, what = s.theta * TRAVEL_M_PER_REV, f"position theta * {TRAVEL_M_PER_REV:.6f} m/rev [m]"
     else:
         return False
     _residual_scatter(s, ax, x, what)
@@ -143,32 +144,32 @@ def _fig_position(s, ax):
 
 
 def _fig_phase(s, ax):
-    if s.get("theta") is None:
+    if s.theta is None:
         return False
-    _residual_scatter(s, ax, np.mod(s["theta"], 1.0), "motor-angle phase theta mod 1 [rev]")
+    _residual_scatter(s, ax, np.mod(s.theta, 1.0), "motor-angle phase theta mod 1 [rev]")
     ax.set_title("Current residual against motor-angle phase")
 
 
 def _fig_spectrum(s, ax):
     from scipy.signal import welch
 
-    fs = 1.0 / float(np.median(np.diff(s["t"])))
-    n = min(len(s["t"]), 8192)
+    fs = 1.0 / float(np.median(np.diff(s.t)))
+    n = min(len(s.t), 8192)
     for key, c, lab in (("u_nominal", BEFORE, "u - u_nominal"), ("u_after", AFTER, "u - u_after")):
-        f, p = welch(np.where(s["moving"], s["u"] - s[key], 0.0), fs=fs, nperseg=n)
+        f, p = welch(np.where(s.moving, s.u - getattr(s, key), 0.0), fs=fs, nperseg=n)
         ax.loglog(f[1:], p[1:], color=c, lw=0.8, label=lab)
     ax.set(xlabel="frequency [Hz]", ylabel="PSD [A^2/Hz]", title="Residual spectrum (Welch, standstill zeroed)")
     ax.legend()
 
 
 def _fig_time(s, axes):
-    t, m = s["t"], s["moving"]
-    r0, r1 = (np.where(m, s["u"] - s[k], np.nan) for k in ("u_nominal", "u_after"))  # standstill blanked
-    z = _zoom(t, np.where(m & ~s["fit"], r0, 0.0) ** 2)
+    t, m = s.t, s.moving
+    r0, r1 = (np.where(m, s.u - getattr(s, k), np.nan) for k in ("u_nominal", "u_after"))  # standstill blanked
+    z = _zoom(t, np.where(m & ~s.fit, r0, 0.0) ** 2)
     for ax, sl, what in ((axes[0], slice(None), "whole run"), (axes[1], z, f"{ZOOM_S:g} s of the largest residual")):
         ax.plot(t[sl], r0[sl], color=BEFORE, lw=0.5, label="u - u_nominal")
         ax.plot(t[sl], r1[sl], color=AFTER, lw=0.5, label="u - u_after")
-        held = np.where(~s["fit"][sl], 1.0, np.nan)
+        held = np.where(~s.fit[sl], 1.0, np.nan)
         ax.fill_between(t[sl], 0, held, transform=ax.get_xaxis_transform(), color="0.9", lw=0, label="held out")
         ax.set(xlabel="time t [s]", ylabel="current residual [A]")
         ax.set_title(f"Residual over time (moving samples), before/after: {what}")
@@ -176,10 +177,10 @@ def _fig_time(s, axes):
 
 
 def _fig_closed_loop(s, axes, cl):
-    if s.get("omega_sim_before") is None or s.get("omega_sim_after") is None:
+    if s.omega_sim_before is None or s.omega_sim_after is None:
         return False
-    n = min(len(s["t"]), len(s["omega_sim_before"]), len(s["omega_sim_after"]))
-    t, w, wb, wa = s["t"][:n], s["omega"][:n], s["omega_sim_before"][:n], s["omega_sim_after"][:n]
+    n = min(len(s.t), len(s.omega_sim_before), len(s.omega_sim_after))
+    t, w, wb, wa = s.t[:n], s.omega[:n], s.omega_sim_before[:n], s.omega_sim_after[:n]
     z = _zoom(t, (w - wb) ** 2)
     nr = f" (NRMSE {cl['nrmse_before']:.3f} -> {cl['nrmse_after']:.3f})" if cl and "nrmse_before" in cl else ""
     for ax, sl, what in ((axes[0], slice(None), "whole run"), (axes[1], z, f"{ZOOM_S:g} s of the largest error")):
@@ -302,7 +303,7 @@ CSS = "body{font-family:sans-serif;margin:2em;max-width:1100px}table{border-coll
 CSS += "td,th{border:1px solid #bbb;padding:2px 6px;font-size:13px;text-align:left}img{max-width:100%;display:block}"
 
 
-def write_report(d: dict, series: dict | None, folder) -> Path:
+def write_report(d: dict, series: Series | None, folder) -> Path:
     """PNG figures and an index.html showing them with the diagnosis' tables; returns the index."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -1,5 +1,5 @@
 """The verdict: which known effects explain the gap, or that none does and what the remainder
-is (issue 16).
+is.
 
 * ``explained_share`` = 1 - gap after the found effects / gap of the re-identified model, on
   the common held-out metric.

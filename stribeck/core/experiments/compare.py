@@ -1,6 +1,8 @@
 """``stribeck compare``: the compensations side by side on one rig and one task, RMS of the
-velocity error per cycle (the paper's criterion), with the targets of issue 18 measured in
-the same run against the paper's NFL.
+velocity error per cycle (the paper's criterion), with its targets measured in the same run
+against the paper's NFL (``targets``): the best compensation at least 30 % below it, every
+NFL-based one stable and without a trip, and the adaptive NFL back within 10 % of its
+pre-change RMS within 5 cycles of a payload step.
 
 Rows (labels of the JSON's ``controller``):
 
@@ -37,7 +39,7 @@ CONTROLLER_OF = {
     "nfl_informed": "nfl",
 }
 NFL_BASED = ("nfl-paper", "nfl-trained", "nfl_adaptive", "lugre", "nfl_informed")
-"""the compensations the stability target is about (the PID is left out: issue 18)"""
+"""the compensations the stability target is about (the PID is left out: it is the baseline, not a compensation)"""
 PRE_CYCLES = slice(5, 10)
 """the payload target's pre-change RMS: the mean of cycles 5-9"""
 RECOVER_CYCLES = 5
@@ -119,7 +121,7 @@ def _informed(standin, seed: int):
     from stribeck.core.standin import Standin
 
     unit = standin if standin is not None else Standin.unit((), spread=None, name="nominal")
-    doc = diagnose(record("gap-probe", unit, seed=seed))
+    doc = diagnose(record("gap-probe", unit, seed=seed)).to_json()
     return informed_from_diagnosis(doc), doc
 
 
@@ -255,7 +257,9 @@ def compare(
 
 
 def targets(doc: dict) -> dict:
-    """The issue's targets as measured in this run, against the paper's NFL on the same rig and task."""
+    """The targets as measured in this run, against the paper's NFL on the same rig and task: the
+best following compensation 30 % below it, the NFL-based ones stable, the adaptive NFL
+recovering from a payload step."""
     rows = {r["controller"]: r for r in doc["rows"]}
     out = {}
     ref = rows.get("nfl-paper")

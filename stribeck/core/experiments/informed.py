@@ -1,4 +1,4 @@
-"""Compensation from the diagnosis (issue 18, item 3; controller id ``nfl_informed``): the NFL
+"""Compensation from the diagnosis (controller id ``nfl_informed``, a row of ``stribeck compare``): the NFL
 with what the gap diagnosis of a recording of the rig found and fitted.
 
 - **the network re-trained on the rig as recorded**: Levenberg-Marquardt on the static curve

@@ -1,4 +1,4 @@
-"""Tracking tasks beyond the paper's sine (issue 18): each a reference, its cycle for the RMS
+"""Tracking tasks beyond the paper's sine (``stribeck compare --task``): each a reference, its cycle for the RMS
 criterion, and for ``payload-step`` a scheduled change of the stand-in's payload.
 
 - ``paper``: 12 sin(2.5 t) [rps], a cycle of 2.51 s with 2 reversals (the paper's Table 1);

@@ -111,7 +111,7 @@ def add_logger_noise(cols: dict, noise, seed: int | None, pot_noise_m: float = 0
 def write_recording(trace: Trace, path: str | Path) -> Path:
     """Write a recording as the interchange CSV or as MCAP (by suffix), atomically: to a
     temporary name first, renamed once complete, so no reader sees a half-written file."""
-    from stribeck.core.recording.mcap_io import TraceWriter
+    from stribeck.core.recording.mcap_write import TraceWriter
 
     path = Path(path)
     suffix = path.suffix.lower()

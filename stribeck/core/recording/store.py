@@ -84,7 +84,7 @@ class Store:
 
                 load(tmp)  # refuse what the diagnosis could not read
             else:
-                from stribeck.core.recording.mcap_io import read_recording
+                from stribeck.core.recording.mcap_read import read_recording
 
                 read_recording(tmp)
             with self._upload_lock:

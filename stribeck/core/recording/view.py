@@ -18,7 +18,7 @@ import numpy as np
 
 from stribeck.core.experiments.track import cycle_rms_from
 from stribeck.core.recording.csv_io import write_csv
-from stribeck.core.recording.mcap_io import csv_meta, read_recording
+from stribeck.core.recording.mcap_read import csv_meta, read_recording
 from stribeck.core.recording.names import METADATA_RECORDING
 from stribeck.core.reference import PAPER_REFERENCE
 

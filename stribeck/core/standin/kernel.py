@@ -205,7 +205,7 @@ def _lugre_body(theta, omega, z, drive, J, fp, ep, h, stop):
 
 
 @njit(cache=True, nogil=True)
-def standin_block(
+def standin_block(  # noqa: C901, PLR0912, PLR0915 - one compiled loop per block, its state held in registers
     k0, xs, buf, plant, fp, flags, ep, ckind, cp, W1, W2, rkind, rp, rtab, rs, rk0, rth0, u_ref, out, guard
 ):
     """Step ``out.shape[1]`` samples of the stand-in from step ``k0``; see the module docstring.

@@ -130,78 +130,16 @@ class Standin:
         """(plant, fp, flags, ep) for :func:`stribeck.core.standin.kernel.standin_block`."""
         rig = self.unit_rig()
         dt = rig.dt_s
-        J = rig.J_prime_A_per_rps2
-        plant = np.array([dt, J, rig.karnopp_band_rps, rig.stroke_rev])
+        plant = np.array([dt, rig.J_prime_A_per_rps2, rig.karnopp_band_rps, rig.stroke_rev])
         fp = self.friction.kernel_params().copy()
         ep = np.zeros(K.N_EP)
         ep[K.E_NSUB], ep[K.E_TRAVEL], ep[K.E_COUNTS], ep[K.E_DIFF_N] = 1.0, rig.travel_m_per_rev, 1.0, 1.0
         flags = 0
         stiff = 0.0  # the stiffest mode [rad/s]
-        e = self.effect("direction_asymmetry")
-        if isinstance(e, DirectionAsymmetry):
-            s = slice(0, 4) if e.direction > 0 else slice(4, 8)
-            fp[s] *= np.array([1.0 + e.ratio, 1.0 + e.ratio, 1.0, 1.0 + e.ratio])
-        e = self.effect("dynamic_friction")
-        if isinstance(e, DynamicFriction):
-            flags |= K.F_LUGRE
-            j_body = (
-                J if self.effect("string_compliance") is None and self.effect("backlash") is None else _split(rig)[1]
-            )
-            sigma1 = 2.0 * e.damping_ratio * math.sqrt(e.sigma0_A_per_rev * j_body)
-            ep[K.E_SIGMA0], ep[K.E_SIGMA1], ep[K.E_SIGMA1_DECAY] = e.sigma0_A_per_rev, sigma1, e.damping_decay_rps
-            _check_dissipative(sigma1, e.damping_decay_rps, fp)
-            stiff = max(stiff, math.sqrt(e.sigma0_A_per_rev / j_body), sigma1 / j_body)
-        e = self.effect("position_friction")
-        if isinstance(e, PositionFriction):
-            flags |= K.F_POSITION
-            ep[K.E_POS_SHAPE] = 0.0 if e.shape == "sine" else 1.0
-            ep[K.E_POS_AMP], ep[K.E_POS_WAVE], ep[K.E_POS_PHASE] = e.amplitude, e.wavelength_m, e.phase_rad
-            ep[K.E_POS_CENTER], ep[K.E_POS_WIDTH] = e.center_m, e.width_m
-            if e.shape == "sine" and e.amplitude >= 1.0:
-                raise ParameterError("position_friction: a sine amplitude >= 1 makes the friction levels negative")
-        e = self.effect("cogging")
-        if isinstance(e, Cogging):
-            flags |= K.F_COGGING
-            ep[K.E_COG_AMP], ep[K.E_COG_N], ep[K.E_COG_PHASE] = e.amplitude_A, float(e.per_rev), e.phase_rad
-        sc, bl = self.effect("string_compliance"), self.effect("backlash")
-        if sc is not None or bl is not None:
-            flags |= K.F_TWO_MASS
-            jm, jc = _split(rig)
-            mu = jm * jc / (jm + jc)
-            f_hz, zeta = (
-                (sc.resonance_Hz, sc.damping_ratio)
-                if isinstance(sc, StringCompliance)
-                else (
-                    BACKLASH_CONTACT_HZ,
-                    BACKLASH_CONTACT_ZETA,
-                )
-            )
-            wr = 2.0 * math.pi * f_hz
-            ep[K.E_K], ep[K.E_C], ep[K.E_JM], ep[K.E_JC] = wr * wr * mu, 2.0 * zeta * wr * mu, jm, jc
-            stiff = max(stiff, wr, 2.0 * zeta * wr)
-            if isinstance(bl, Backlash):
-                flags |= K.F_BACKLASH
-                ep[K.E_HALF_GAP] = 0.5 * bl.gap_rev
-        e = self.effect("current_lag")
-        if isinstance(e, CurrentLag):
-            flags |= K.F_LAG
-            ep[K.E_LAG_A] = 1.0 - math.exp(-dt / (e.tau_ms * 1e-3))
-        e = self.effect("velocity_sensing")
-        if isinstance(e, VelocitySensing):
-            flags |= K.F_SENSING
-            n_diff = max(1, round(e.diff_ms * 1e-3 / dt))
-            if n_diff >= K.ENC_RING:
-                raise ParameterError(f"velocity_sensing.diff_ms: at most {(K.ENC_RING - 1) * dt * 1e3:.1f} ms")
-            ep[K.E_COUNTS], ep[K.E_DIFF_N] = float(e.counts_per_rev), float(n_diff)
-            ep[K.E_FILT_A] = 1.0 if e.filter_ms == 0 else 1.0 - math.exp(-dt / (e.filter_ms * 1e-3))
-        e = self.effect("time_delay")
-        if isinstance(e, TimeDelay) and e.samples > 0:
-            flags |= K.F_DELAY
-            ep[K.E_DELAY_N] = float(e.samples)
-        e = self.effect("thermal_drift")
-        if isinstance(e, ThermalDrift):
-            flags |= K.F_DRIFT
-            ep[K.E_DRIFT_RATE] = math.log(1.0 - e.fall_per_min) / 60.0
+        for setter in _SETTERS:  # in this order: the LuGre check reads the asymmetric levels
+            f, w = setter(self, rig, fp, ep)
+            flags |= f
+            stiff = max(stiff, w)
         for e in self.effects:  # test-only effects outside the catalogue set their own parameters
             if e.name not in CATALOGUE and hasattr(e, "to_kernel"):
                 flags |= e.to_kernel(ep, rig)
@@ -218,6 +156,121 @@ class Standin:
         if isinstance(e, VelocitySensing):
             buf[K.DELAY_RING :] = math.floor(theta_rev * e.counts_per_rev) / e.counts_per_rev
         return xs, buf
+
+
+# Each effect's part of Standin.kernel: it writes its parameters into ``ep`` (``fp``: the friction
+# levels of both directions) and returns its flag bits and its stiffest mode [rad/s] (0: none).
+
+
+def _direction_asymmetry(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    e = unit.effect("direction_asymmetry")
+    if isinstance(e, DirectionAsymmetry):
+        s = slice(0, 4) if e.direction > 0 else slice(4, 8)
+        fp[s] *= np.array([1.0 + e.ratio, 1.0 + e.ratio, 1.0, 1.0 + e.ratio])
+    return 0, 0.0
+
+
+def _dynamic_friction(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    e = unit.effect("dynamic_friction")
+    if not isinstance(e, DynamicFriction):
+        return 0, 0.0
+    one_mass = unit.effect("string_compliance") is None and unit.effect("backlash") is None
+    j_body = rig.J_prime_A_per_rps2 if one_mass else _split(rig)[1]
+    sigma1 = 2.0 * e.damping_ratio * math.sqrt(e.sigma0_A_per_rev * j_body)
+    ep[K.E_SIGMA0], ep[K.E_SIGMA1], ep[K.E_SIGMA1_DECAY] = e.sigma0_A_per_rev, sigma1, e.damping_decay_rps
+    _check_dissipative(sigma1, e.damping_decay_rps, fp)
+    return K.F_LUGRE, max(math.sqrt(e.sigma0_A_per_rev / j_body), sigma1 / j_body)
+
+
+def _position_friction(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    e = unit.effect("position_friction")
+    if not isinstance(e, PositionFriction):
+        return 0, 0.0
+    ep[K.E_POS_SHAPE] = 0.0 if e.shape == "sine" else 1.0
+    ep[K.E_POS_AMP], ep[K.E_POS_WAVE], ep[K.E_POS_PHASE] = e.amplitude, e.wavelength_m, e.phase_rad
+    ep[K.E_POS_CENTER], ep[K.E_POS_WIDTH] = e.center_m, e.width_m
+    if e.shape == "sine" and e.amplitude >= 1.0:
+        raise ParameterError("position_friction: a sine amplitude >= 1 makes the friction levels negative")
+    return K.F_POSITION, 0.0
+
+
+def _cogging(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    e = unit.effect("cogging")
+    if not isinstance(e, Cogging):
+        return 0, 0.0
+    ep[K.E_COG_AMP], ep[K.E_COG_N], ep[K.E_COG_PHASE] = e.amplitude_A, float(e.per_rev), e.phase_rad
+    return K.F_COGGING, 0.0
+
+
+def _two_mass(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    """String compliance and backlash: motor and carriage as two masses on a spring (the gear
+    contact's, for backlash alone)."""
+    sc, bl = unit.effect("string_compliance"), unit.effect("backlash")
+    if sc is None and bl is None:
+        return 0, 0.0
+    flags = K.F_TWO_MASS
+    jm, jc = _split(rig)
+    mu = jm * jc / (jm + jc)
+    if isinstance(sc, StringCompliance):
+        f_hz, zeta = sc.resonance_Hz, sc.damping_ratio
+    else:
+        f_hz, zeta = BACKLASH_CONTACT_HZ, BACKLASH_CONTACT_ZETA
+    wr = 2.0 * math.pi * f_hz
+    ep[K.E_K], ep[K.E_C], ep[K.E_JM], ep[K.E_JC] = wr * wr * mu, 2.0 * zeta * wr * mu, jm, jc
+    if isinstance(bl, Backlash):
+        flags |= K.F_BACKLASH
+        ep[K.E_HALF_GAP] = 0.5 * bl.gap_rev
+    return flags, max(wr, 2.0 * zeta * wr)
+
+
+def _current_lag(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    e = unit.effect("current_lag")
+    if not isinstance(e, CurrentLag):
+        return 0, 0.0
+    ep[K.E_LAG_A] = 1.0 - math.exp(-rig.dt_s / (e.tau_ms * 1e-3))
+    return K.F_LAG, 0.0
+
+
+def _velocity_sensing(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    e = unit.effect("velocity_sensing")
+    if not isinstance(e, VelocitySensing):
+        return 0, 0.0
+    dt = rig.dt_s
+    n_diff = max(1, round(e.diff_ms * 1e-3 / dt))
+    if n_diff >= K.ENC_RING:
+        raise ParameterError(f"velocity_sensing.diff_ms: at most {(K.ENC_RING - 1) * dt * 1e3:.1f} ms")
+    ep[K.E_COUNTS], ep[K.E_DIFF_N] = float(e.counts_per_rev), float(n_diff)
+    ep[K.E_FILT_A] = 1.0 if e.filter_ms == 0 else 1.0 - math.exp(-dt / (e.filter_ms * 1e-3))
+    return K.F_SENSING, 0.0
+
+
+def _time_delay(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    e = unit.effect("time_delay")
+    if not (isinstance(e, TimeDelay) and e.samples > 0):
+        return 0, 0.0
+    ep[K.E_DELAY_N] = float(e.samples)
+    return K.F_DELAY, 0.0
+
+
+def _thermal_drift(unit: Standin, rig: RigParams, fp: np.ndarray, ep: np.ndarray) -> tuple[int, float]:
+    e = unit.effect("thermal_drift")
+    if not isinstance(e, ThermalDrift):
+        return 0, 0.0
+    ep[K.E_DRIFT_RATE] = math.log(1.0 - e.fall_per_min) / 60.0
+    return K.F_DRIFT, 0.0
+
+
+_SETTERS = (
+    _direction_asymmetry,
+    _dynamic_friction,
+    _position_friction,
+    _cogging,
+    _two_mass,
+    _current_lag,
+    _velocity_sensing,
+    _time_delay,
+    _thermal_drift,
+)
 
 
 def _datasheet_order(e: Effect) -> tuple[int, str]:

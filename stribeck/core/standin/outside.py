@@ -1,4 +1,5 @@
-"""Test-only effects that the diagnosis's catalogue does not hold (issue 16, item 4).
+"""Test-only effects that the diagnosis's catalogue does not hold: a force that changes along
+the stroke, a quadratic drag and a disturbance locked to the drum's angle.
 
 They exist to check that the diagnosis says "not in the catalogue" instead of naming a
 catalogue effect, and that its remainder names the right variable. They are not in

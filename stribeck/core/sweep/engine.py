@@ -185,13 +185,7 @@ def run_sweep(
             summary["engine"] = "sequential (this process)"
             summary["workers"] = 0
             cut = _cut(todo, spec, 1, batch_points)
-            pin_threads(torch_too=spec.task != "track")
-            for b in cut:
-                tally.running = len(b)
-                _show(bar, tally)
-                take(run_batch(spec, b))
-                _show(bar, tally)
-                bar.update(len(b))
+            _run_here(spec, cut, take, bar, tally)
         else:
             with nullcontext(client) if client is not None else client_for(scheduler, workers) as c:
                 n_workers = max(1, len(c.nthreads()))
@@ -224,6 +218,17 @@ def _cut(todo, spec, workers, batch_points):
     if batch_points:
         return [todo[i : i + batch_points] for i in range(0, len(todo), batch_points)]
     return batches(todo, point_cost_s(spec), workers)
+
+
+def _run_here(spec: SweepSpec, cut: list[list[Point]], take, bar, tally: Tally) -> None:
+    """The batches one after the other in this process (``--workers 0``)."""
+    pin_threads(torch_too=spec.task != "track")
+    for b in cut:
+        tally.running = len(b)
+        _show(bar, tally)
+        take(run_batch(spec, b))
+        _show(bar, tally)
+        bar.update(len(b))
 
 
 def _show(bar, tally: Tally) -> None:

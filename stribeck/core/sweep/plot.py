@@ -32,7 +32,21 @@ def sweep_plot(dataset: str, x: str, y: str | None, value: str, out: str | Path)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = read_dataset(dataset)
+    xs, ys, vs = _rows(read_dataset(dataset), dataset, x, y, value)
+    fig, axes = plt.subplots(1, 2 if y else 1, figsize=(12 if y else 6.5, 4.8), squeeze=False)
+    doc = {"out": str(out), "rows": len(xs), "x": x, "y": y, "value": value}
+    if y:
+        doc["heatmap"] = _heatmap(fig, axes[0, 0], xs, ys, vs, x, y, value)
+    _lines(axes[0, -1], xs, ys, vs, x, y, value)
+    fig.tight_layout()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return doc
+
+
+def _rows(t, dataset: str, x: str, y: str | None, value: str):
+    """The x, y (zeros without ``y``) and value columns of the rows without an error."""
     xs, vs = _column(t, x), _column(t, value)
     ys = _column(t, y) if y else np.zeros_like(xs)
     ok = np.isfinite(xs) & np.isfinite(ys)
@@ -40,35 +54,41 @@ def sweep_plot(dataset: str, x: str, y: str | None, value: str, out: str | Path)
         ok &= np.array([e is None for e in t.column("error").to_pylist()])
     if not ok.any():
         raise DataError(f"{dataset}: no row without an error to plot")
-    xs, ys, vs = xs[ok], ys[ok], vs[ok]
+    return xs[ok], ys[ok], vs[ok]
+
+
+def _heatmap(fig, ax, xs, ys, vs, x: str, y: str, value: str):
+    """The mean value over each (x, y) pair, or a scatter where an axis has too many levels;
+    returns what the JSON says of it."""
     ux, uy = np.unique(xs), np.unique(ys)
-    fig, axes = plt.subplots(1, 2 if y else 1, figsize=(12 if y else 6.5, 4.8), squeeze=False)
-    doc = {"out": str(out), "rows": int(ok.sum()), "x": x, "y": y, "value": value}
-    if y:
-        ax = axes[0, 0]
-        if len(ux) <= MAX_LEVELS and len(uy) <= MAX_LEVELS:
-            grid = np.full((len(uy), len(ux)), np.nan)
-            for i, yv in enumerate(uy):
-                for j, xv in enumerate(ux):
-                    sel = (xs == xv) & (ys == yv) & np.isfinite(vs)
-                    if sel.any():  # the mean over the parameters not on the axes
-                        grid[i, j] = vs[sel].mean()
-            im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
-            ax.set_xticks(range(len(ux)), [f"{v:g}" for v in ux], rotation=45)
-            ax.set_yticks(range(len(uy)), [f"{v:g}" for v in uy])
-            for i in range(len(uy)):
-                for j in range(len(ux)):
-                    if np.isfinite(grid[i, j]) and len(ux) * len(uy) <= 100:
-                        ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=7, color="w")
-            doc["heatmap"] = {"x": ux.tolist(), "y": uy.tolist(), "value": grid.tolist()}
-        else:
-            im = ax.scatter(xs, ys, c=vs, cmap="viridis", s=12)
-            doc["heatmap"] = "scatter"
-        fig.colorbar(im, ax=ax, label=value)
-        ax.set_xlabel(x)
-        ax.set_ylabel(y)
-        ax.set_title(value)
-    ax = axes[0, -1]
+    if len(ux) <= MAX_LEVELS and len(uy) <= MAX_LEVELS:
+        grid = np.full((len(uy), len(ux)), np.nan)
+        for i, yv in enumerate(uy):
+            for j, xv in enumerate(ux):
+                sel = (xs == xv) & (ys == yv) & np.isfinite(vs)
+                if sel.any():  # the mean over the parameters not on the axes
+                    grid[i, j] = vs[sel].mean()
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(len(ux)), [f"{v:g}" for v in ux], rotation=45)
+        ax.set_yticks(range(len(uy)), [f"{v:g}" for v in uy])
+        for i in range(len(uy)):
+            for j in range(len(ux)):
+                if np.isfinite(grid[i, j]) and len(ux) * len(uy) <= 100:
+                    ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=7, color="w")
+        shown = {"x": ux.tolist(), "y": uy.tolist(), "value": grid.tolist()}
+    else:
+        im = ax.scatter(xs, ys, c=vs, cmap="viridis", s=12)
+        shown = "scatter"
+    fig.colorbar(im, ax=ax, label=value)
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    ax.set_title(value)
+    return shown
+
+
+def _lines(ax, xs, ys, vs, x: str, y: str | None, value: str) -> None:
+    """The value against x, one line per level of y (at most 12; else 6 quantiles)."""
+    ux, uy = np.unique(xs), np.unique(ys)
     levels = uy if len(uy) <= 12 else np.quantile(uy, np.linspace(0, 1, 6))
     for yv in levels:
         sel = (ys == yv) if len(uy) <= 12 else np.abs(ys - yv) == np.abs(ys - yv).min()
@@ -85,8 +105,3 @@ def sweep_plot(dataset: str, x: str, y: str | None, value: str, out: str | Path)
         ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
     ax.set_title(f"{value}, one line per {y}" if y else value, fontsize=10)
-    fig.tight_layout()
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return doc

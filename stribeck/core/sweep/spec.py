@@ -142,21 +142,8 @@ def parse_spec(text: str, source: str = "spec") -> SweepSpec:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"sweep spec {source}: not valid TOML: {exc}") from None
-    known = {"name", "description", "task", "seed", "base", "grid", "random"}
-    extra = sorted(set(doc) - known)
-    if extra:
-        raise ParameterError(f"sweep spec {source}: unknown field {extra[0]!r}; fields are {', '.join(sorted(known))}")
-    task = doc.get("task")
-    if task not in TASKS:
-        raise ParameterError(f"sweep spec {source}: task must be one of {', '.join(TASKS)}, got {task!r}")
-    seed = doc.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ParameterError(f"sweep spec {source}: seed must be a whole number >= 0, got {seed!r}")
-    if not isinstance(doc.get("base", {}), dict):
-        raise ParameterError(f"sweep spec {source}: base must be a table")
-    base = {}
-    for path, v in _flatten(doc.get("base", {})).items():
-        base[path] = param(path, f"{source} [base]", task).check(v, f"{source} [base]")
+    task, seed = _task_and_seed(doc, source)
+    base = _base(doc, source, task)
     if ("grid" in doc) == ("random" in doc):
         raise ParameterError(f"sweep spec {source}: give exactly one design, [grid] or [random]")
     if "grid" in doc:
@@ -172,6 +159,31 @@ def parse_spec(text: str, source: str = "spec") -> SweepSpec:
         raise ParameterError(f"sweep spec {source}: {len(spec)} points, more than {MAX_POINTS}")
     _check_consistent(spec, source)
     return spec
+
+
+def _task_and_seed(doc: dict, source: str) -> tuple[str, int]:
+    """The spec's task and seed, once its fields are all known ones."""
+    known = {"name", "description", "task", "seed", "base", "grid", "random"}
+    extra = sorted(set(doc) - known)
+    if extra:
+        raise ParameterError(f"sweep spec {source}: unknown field {extra[0]!r}; fields are {', '.join(sorted(known))}")
+    task = doc.get("task")
+    if task not in TASKS:
+        raise ParameterError(f"sweep spec {source}: task must be one of {', '.join(TASKS)}, got {task!r}")
+    seed = doc.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError(f"sweep spec {source}: seed must be a whole number >= 0, got {seed!r}")
+    return task, seed
+
+
+def _base(doc: dict, source: str, task: str) -> dict:
+    """The [base] table: every point's fixed parameters, each checked."""
+    if not isinstance(doc.get("base", {}), dict):
+        raise ParameterError(f"sweep spec {source}: base must be a table")
+    return {
+        path: param(path, f"{source} [base]", task).check(v, f"{source} [base]")
+        for path, v in _flatten(doc.get("base", {})).items()
+    }
 
 
 def _grid_axes(table, source: str, task: str) -> dict:
@@ -206,33 +218,34 @@ def _random_axes(table, source: str, task: str) -> tuple[dict, int]:
     axes = _flatten(table)
     if not axes:
         raise ParameterError(f"{where}: no parameter to sweep")
-    out = {}
-    for path, dist in axes.items():
-        p = param(path, where, task)
-        if isinstance(dist, list):
-            if not dist:
-                raise ParameterError(f"{where}: {path} is an empty list of choices")
-            out[path] = [p.check(v, where) for v in dist]
-            continue
-        if not isinstance(dist, dict):
-            raise ParameterError(f"{where}: {path} must be {{low = .., high = ..}}, {{choices = [..]}} or a list")
-        if "choices" in dist:
-            if set(dist) != {"choices"} or not isinstance(dist["choices"], list) or not dist["choices"]:
-                raise ParameterError(f"{where}: {path}: choices must be a non-empty list, alone")
-            out[path] = {"choices": [p.check(v, where) for v in dist["choices"]]}
-            continue
-        if not {"low", "high"} <= set(dist):
-            raise ParameterError(f"{where}: {path} needs both low and high")
-        lo, hi = p.check(dist["low"], where), p.check(dist["high"], where)
-        if p.choices or p.kind not in (int, float):
-            raise ParameterError(f"{where}: {path} takes choices, not a range")
-        if not lo < hi:
-            raise ParameterError(f"{where}: {path}: low must be below high, got {lo} and {hi}")
-        log = dist.get("log", False)
-        if not isinstance(log, bool) or (log and lo <= 0):
-            raise ParameterError(f"{where}: {path}: log must be true or false, and needs low > 0")
-        out[path] = {"low": lo, "high": hi, "log": log}
+    out = {path: _distribution(param(path, where, task), path, dist, where) for path, dist in axes.items()}
     return out, n
+
+
+def _distribution(p, path: str, dist, where: str):
+    """One parameter's distribution of a random design: a list of choices, ``{choices = [..]}``
+    or ``{low, high[, log]}``, its values checked by the parameter ``p``."""
+    if isinstance(dist, list):
+        if not dist:
+            raise ParameterError(f"{where}: {path} is an empty list of choices")
+        return [p.check(v, where) for v in dist]
+    if not isinstance(dist, dict):
+        raise ParameterError(f"{where}: {path} must be {{low = .., high = ..}}, {{choices = [..]}} or a list")
+    if "choices" in dist:
+        if set(dist) != {"choices"} or not isinstance(dist["choices"], list) or not dist["choices"]:
+            raise ParameterError(f"{where}: {path}: choices must be a non-empty list, alone")
+        return {"choices": [p.check(v, where) for v in dist["choices"]]}
+    if not {"low", "high"} <= set(dist):
+        raise ParameterError(f"{where}: {path} needs both low and high")
+    lo, hi = p.check(dist["low"], where), p.check(dist["high"], where)
+    if p.choices or p.kind not in (int, float):
+        raise ParameterError(f"{where}: {path} takes choices, not a range")
+    if not lo < hi:
+        raise ParameterError(f"{where}: {path}: low must be below high, got {lo} and {hi}")
+    log = dist.get("log", False)
+    if not isinstance(log, bool) or (log and lo <= 0):
+        raise ParameterError(f"{where}: {path}: log must be true or false, and needs low > 0")
+    return {"low": lo, "high": hi, "log": log}
 
 
 def _check_consistent(spec: SweepSpec, source: str) -> None:

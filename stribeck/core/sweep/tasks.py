@@ -193,7 +193,7 @@ def run_diagnose(spec: SweepSpec, values: dict) -> dict:
     sd = point_standin(spec, values)
     seed = unit_seed(spec, values)
     tr = record(spec.setting("protocol", values, "gap-probe"), sd, seed=seed)  # no labels: the diagnosis is not told
-    doc = diagnose(tr, closed_loop=False)
+    doc = diagnose(tr, closed_loop=False).to_json()
     truth = [e.name for e in sd.effects]
     by_name = {e["name"]: e for e in doc["effects"]}
     first = truth[0] if truth else None

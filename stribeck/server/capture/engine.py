@@ -1,24 +1,18 @@
-"""TRACE: triggered captures to MCAP.
+"""TRACE: triggered captures to MCAP, the engine.
 
 :class:`CaptureEngine` runs on the loop thread: it watches each block for the triggers of
 the armed captures, keeps a short history for the pre-trigger, decimates (interval means)
-and hands samples to the :class:`WriterProcess` (:func:`writer_main`, a process of its own)
-through a bounded queue, never waiting: if the queue is full the capture fails at once with
-the count of samples lost. The writer owns the files; a capture is written to
-``NAME.mcap.part`` and renamed when complete, and a partial file left by a crash is recovered
-on the next start (:func:`recover_partials`).
+and hands samples to the writer process (:mod:`stribeck.server.capture.writer`) through a
+bounded queue, never waiting: if the queue is full the capture fails at once with the count
+of samples lost. The writer owns the files; a capture is written to ``NAME.mcap.part`` and
+renamed when complete, and a partial file left by a crash is recovered on the next start
+(:mod:`stribeck.server.capture.recover`).
 """
 
 from __future__ import annotations
 
-import errno
 import logging
-import multiprocessing as mp
-import os
 import queue
-import shutil
-import signal
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -26,18 +20,26 @@ from pathlib import Path
 
 import numpy as np
 
-from stribeck.core.errors import DataError
-from stribeck.core.proc import die_with_parent
-from stribeck.core.recording.mcap_io import TraceWriter, close_in_place, recover
-from stribeck.core.recording.mcap_io import info as recording_info
 from stribeck.core.recording.names import PARTIAL_SUFFIX
 from stribeck.core.trace import Trace
+from stribeck.server.capture.writer import WriterProcess
 from stribeck.server.commands import CaptureRequest
+from stribeck.server.messages import (
+    CaptureAbort,
+    CaptureClose,
+    CaptureEvent,
+    CaptureFailed,
+    CaptureOpen,
+    CaptureParam,
+    CaptureRecover,
+    CaptureSamples,
+    CaptureWritten,
+    WriterItem,
+    WriterResult,
+)
 
 log = logging.getLogger("stribeck.capture")
 
-QUEUE_ITEMS = 4000
-"""bounded hand-off: at 5 ms blocks, 20 s of samples may wait for the disk"""
 ITEM_SAMPLES = 1000
 """samples per queue item at most (a max-speed block holds 10 000): the queue's bound is
 then a bound on memory too"""
@@ -82,7 +84,7 @@ class Capture:
         """The capture as the state shows it: the same dict (do not mutate) until one of the
         fields it shows changes. The loop's snapshot lists every capture it keeps (up to 50
         finished ones) 100 times a second, and the loop's process sends the list only when it
-        is not the one it sent before (``stribeck.server.loop_process``)."""
+        is not the one it sent before (``stribeck.server.loop.process``)."""
         key = (
             self.state,
             self.reason,
@@ -215,11 +217,11 @@ class CaptureEngine:
         names = list(c.req.signals)
         metadata, attachment = meta(c)
         rate = 1.0 / (self.dt * c.req.decimation)
-        if not self._put(c, ("open", c.id, self.folder / name, names, metadata, attachment, rate)):
+        if not self._put(c, CaptureOpen(c.id, self.folder / name, names, metadata, attachment, rate)):
             return
         c.state = "triggered"
         t_ns = round(c.trigger_s * 1e9)
-        self._put(c, ("event", c.id, t_ns, "trigger", {"trigger": c.req.trigger.model_dump(), "file": name}))
+        self._put(c, CaptureEvent(c.id, t_ns, "trigger", {"trigger": c.req.trigger.model_dump(), "file": name}))
         pre = round(c.req.pretrigger_s / self.dt)
         if pre:  # from the history and from this block up to the trigger sample
             past = Trace.concat([*self._history, tr])
@@ -239,67 +241,76 @@ class CaptureEngine:
         t_ns = np.round(full["t"] * 1e9).astype(np.int64)
         for i in range(0, len(full), ITEM_SAMPLES):  # the queue is bounded in items: keep them small
             cols = {k: full[k][i : i + ITEM_SAMPLES] for k in names}
-            if not self._put(c, ("samples", c.id, t_ns[i : i + ITEM_SAMPLES], cols)):
+            if not self._put(c, CaptureSamples(c.id, t_ns[i : i + ITEM_SAMPLES], cols)):
                 return
         if c.sent >= c.total:
             c.state, c.closing_since = "closing", time.monotonic()
-            self._put(c, ("close", c.id))
+            self._put(c, CaptureClose(c.id))
 
     def _forward_events(self, c: Capture, events: list[dict]) -> None:
         for e in events:
             t_ns = round(e["t_s"] * 1e9)
             if e["kind"] == "params":
                 for ch in e.get("changes", []):
-                    self._put(c, ("param", c.id, t_ns, ch["name"], ch["old"], ch["new"], e.get("who", "")))
+                    self._put(c, CaptureParam(c.id, t_ns, ch["name"], ch["old"], ch["new"], e.get("who", "")))
             else:
-                self._put(c, ("event", c.id, t_ns, e["kind"], {k: v for k, v in e.items() if k not in ("t_s", "kind")}))
+                detail = {k: v for k, v in e.items() if k not in ("t_s", "kind")}
+                self._put(c, CaptureEvent(c.id, t_ns, e["kind"], detail))
 
-    def _put(self, c: Capture, item) -> bool:
+    def _put(self, c: Capture, item: WriterItem) -> bool:
         try:
             self.writer.data.put_nowait(item)
             return True
         except queue.Full:
-            lost = (c.total - c.sent) // c.req.decimation + (len(item[3]) if item[0] == "samples" else 0)
+            lost = (c.total - c.sent) // c.req.decimation
+            if isinstance(item, CaptureSamples):
+                lost += len(item.columns)
             self._fail(c, f"the writer could not keep up: {lost} samples lost", lost=lost)
             return False
 
     def _fail(self, c: Capture, reason: str, state: str = "failed", lost: int = 0) -> None:
         c.state, c.reason, c.lost = state, reason, lost
-        self.writer.control.put(("abort", c.id, reason))  # the writer closes the file readable, marked failed
+        self.writer.control.put(CaptureAbort(c.id, reason))  # the writer closes the file readable, marked failed
 
     def _poll_results(self) -> None:
         while self.writer.started:
             try:
-                cid, what, detail = self.writer.results.get_nowait()
+                r: WriterResult = self.writer.results.get_nowait()
             except (queue.Empty, OSError, EOFError, ValueError):
                 return
-            c = self.captures.get(cid)
-            if c is not None:
-                self._answered(c, what, detail)
+            c = self.captures.get(r.cid)
+            if c is None:
+                continue
+            if r.recording and r.recording not in c.recordings:
+                c.recordings.append(r.recording)
+            match r:
+                case CaptureWritten():
+                    self._written(c)
+                case CaptureFailed():
+                    self._failed(c, r)
 
-    def _answered(self, c: Capture, what: str, detail: dict) -> None:
-        rec = detail.get("recording")
-        if rec and rec not in c.recordings:
-            c.recordings.append(rec)
-        if what == "done":
-            c.done_count += 1
-            if c.state == "closing" or (c.state == "failed" and c.reason and "did not finish" in c.reason):
-                c.state, c.reason = ("armed" if c.done_count < c.req.repeat else "done"), None
-            return
+    @staticmethod
+    def _written(c: Capture) -> None:
+        c.done_count += 1
+        if c.state == "closing" or (c.state == "failed" and c.reason and "did not finish" in c.reason):
+            c.state, c.reason = ("armed" if c.done_count < c.req.repeat else "done"), None
+
+    @staticmethod
+    def _failed(c: Capture, r: CaptureFailed) -> None:
         per_file = c.total // c.req.decimation
-        c.partial = c.partial or bool(rec)
+        c.partial = c.partial or bool(r.recording)
         if c.state in ("failed", "cancelled") and c.reason and not c.recovering:  # the engine ended it and said why
             return
         c.recovering = False
-        c.lost = per_file - int(detail.get("kept_samples") or 0)
-        why = detail.get("reason") or "the writer failed"
-        if rec:
+        c.lost = per_file - int(r.kept_samples or 0)
+        why = r.reason or "the writer failed"
+        if r.recording:
             length = per_file * c.dt * c.req.decimation
-            kept = f"{detail.get('kept_s', 0.0):.1f} s of {length:.1f} s written; kept as {rec}"
-            if detail.get("folder_made_again"):
+            kept = f"{r.kept_s:.1f} s of {length:.1f} s written; kept as {r.recording}"
+            if r.folder_made_again:
                 kept += " (the folder was made again)"
         else:
-            kept = f"left: {detail.get('left') or 'nothing'}"
+            kept = f"left: {r.left or 'nothing'}"
         c.state, c.reason = "failed", f"{why}: {kept}"
 
     def _check_writer(self, now: float) -> None:
@@ -313,7 +324,7 @@ class CaptureEngine:
             why = f"the capture writer died (exit code {code}; a new one was started)"
             for c in active:  # failed at once; what the new writer recovers is added when it answers
                 final = self.folder / c.current
-                self.writer.control.put(("recover", c.id, final.with_name(final.name + PARTIAL_SUFFIX), final, why))
+                self.writer.control.put(CaptureRecover(c.id, final.with_name(final.name + PARTIAL_SUFFIX), final, why))
                 c.state, c.reason, c.recovering = "failed", f"{why}: recovering what it wrote", True
                 c.lost = c.total // c.req.decimation  # until the recovery says what it kept
             return
@@ -354,279 +365,3 @@ class CaptureEngine:
             return last
         self._snapshot = out
         return out
-
-
-class WriterProcess:
-    """The capture writer in a process of its own: encoding and writing ~10 us per sample must
-    not compete with the loop thread for the interpreter lock (in a thread it throttled a
-    max-speed loop to the writer's pace). Spawned when the server starts; it dies with the
-    server (PR_SET_PDEATHSIG), leaving a partial file for recovery if that was a crash.
-
-    A writer that died (killed, or a bug) is replaced by :meth:`restart` with fresh queues
-    (a killed process may hold a queue's lock for good). Spawning takes a while, so a thread
-    of its own does it, never the loop; it lives as long as this object, because
-    PR_SET_PDEATHSIG ends the writer when the thread that started it ends."""
-
-    def __init__(self) -> None:
-        self._ctx = mp.get_context("spawn")
-        self.process = None
-        self.restarts = 0
-        self._queues()
-        self._want = threading.Event()
-        self._ready = threading.Event()
-        self._closed = False
-        self._keeper = threading.Thread(target=self._keep, name="stribeck-writer-keeper", daemon=True)
-        self._keeper.start()
-
-    def _queues(self) -> None:
-        self.data = self._ctx.Queue(maxsize=QUEUE_ITEMS)
-        self.control = self._ctx.Queue()
-        self.results = self._ctx.Queue()
-
-    def _keep(self) -> None:
-        while True:
-            self._want.wait()
-            self._want.clear()
-            if self._closed:
-                return
-            try:
-                proc = self._ctx.Process(
-                    target=writer_main,
-                    args=(self.data, self.control, self.results),
-                    name="stribeck-capture-writer",
-                    daemon=True,
-                )
-                proc.start()
-                self.process = proc
-            except Exception:  # no process now: the next capture asks again
-                log.exception("cannot start the capture writer")
-            self._ready.set()
-
-    @property
-    def started(self) -> bool:
-        return self.process is not None
-
-    def alive(self) -> bool:
-        return self.process is not None and self.process.is_alive()
-
-    def ensure_started(self, timeout_s: float = 30.0) -> None:
-        """Start the writer if it is not running, and wait for it (not on the loop's time)."""
-        if self.alive():
-            return
-        self._ready.clear()
-        self._want.set()
-        if not self._ready.wait(timeout_s) or not self.alive():
-            raise RuntimeError("the capture writer did not start")
-
-    def restart(self) -> None:
-        """Replace a dead writer: fresh queues now, the process from the keeper thread (the
-        loop does not wait; what it puts meanwhile waits in the new queues)."""
-        old = (self.data, self.control, self.results)
-        if self.process is not None and self.process.is_alive():
-            self.process.kill()
-        self.process = None
-        self._queues()
-        for q in old:
-            q.close()
-            q.cancel_join_thread()
-        self.restarts += 1
-        self._want.set()
-
-    def stop(self, timeout_s: float = 10.0) -> None:
-        if self.process is not None:
-            self.control.put(("stop",))
-            self.process.join(timeout_s)
-            if self.process.is_alive():
-                self.process.terminate()
-                self.process.join(2)
-        self._closed = True  # only now: the keeper's end would end the writer (PR_SET_PDEATHSIG)
-        self._want.set()
-        for q in (self.data, self.control, self.results):
-            q.close()
-            q.cancel_join_thread()
-
-
-def cause(exc: BaseException, folder: Path) -> str:
-    """A write error as a user reads it."""
-    where = f"{folder.name}/"
-    no = getattr(exc, "errno", None)
-    if no == errno.ENOSPC:
-        return f"no space left on device in {where}"
-    if no == errno.ENOENT:
-        return f"the folder {where} was removed during the capture"
-    if no == errno.EROFS:
-        return f"the folder {where} is read-only"
-    if no in (errno.EACCES, errno.EPERM):
-        return f"no permission to write in {where}"
-    return f"write error in {where}: {getattr(exc, 'strerror', None) or exc}"
-
-
-@dataclass
-class _File:
-    w: TraceWriter
-    part: Path
-    final: Path
-    looked: float = 0.0
-    """when the writer last checked that the folder is still there [s, monotonic]"""
-
-
-LOOK_EVERY_S = 0.25
-"""the writer checks this often that the folder of an open file still exists [s]"""
-
-
-def _copy_open_file(fd: int, to: Path) -> None:
-    """Copy a file that is still open but whose folder was removed (Linux keeps its data
-    while it is open, and /proc/self/fd reads it)."""
-    to.parent.mkdir(parents=True, exist_ok=True)
-    with open(f"/proc/self/fd/{fd}", "rb") as src, open(to, "wb") as dst:
-        shutil.copyfileobj(src, dst)
-
-
-def salvage(f: _File, exc: BaseException) -> dict:
-    """After a write error: keep what the disk holds as a readable MCAP, in place (a full disk
-    has no room for a copy), and say what was kept or what is left."""
-    why = cause(exc, f.final.parent)
-    out: dict = {"reason": why, "recording": None, "kept_samples": 0, "kept_s": 0.0, "left": None}
-    try:
-        complete = False
-        if not f.part.exists() and f.w.fd >= 0:  # the folder was removed: make it again
-            try:  # the open file still takes writes: finish it there, whole, then copy it out
-                f.w.mark_partial({"reason": why, "from": f.part.name})
-                f.w.finish(close=False)
-                complete = True
-            except Exception:
-                complete = False
-            _copy_open_file(f.w.fd, f.part)
-            out["folder_made_again"] = True
-        f.w.abandon()
-        if not complete:
-            close_in_place(f.part, {"reason": why, "from": f.part.name})
-        os.replace(f.part, f.final)
-        i = recording_info(f.final)
-        out.update(recording=f.final.name, kept_samples=i["samples"], kept_s=i["duration_s"])
-    except (OSError, DataError) as exc2:
-        f.w.abandon()
-        if f.part.exists():
-            out["left"] = (
-                f"{f.part.name} ({f.part.stat().st_size} bytes) as it was: {cause(exc2, f.final.parent)}; "
-                "it is recovered at the next start"
-            )
-        else:
-            out["left"] = f"nothing: {cause(exc2, f.final.parent)}"
-    return out
-
-
-def writer_main(data, control, results) -> None:
-    """The writer process: owns the open files; takes items off ``data`` in order. Every
-    capture it opens ends in exactly one result: ``done`` or ``failed`` (what was kept)."""
-    die_with_parent()
-    for sig in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C or a stop of the group: the server stops us
-        signal.signal(sig, signal.SIG_IGN)
-    files: dict[int, _File] = {}
-    aborted: set[int] = set()
-
-    def fail(cid: int, exc: BaseException) -> None:
-        f = files.pop(cid, None)
-        aborted.add(cid)
-        if f is not None:
-            results.put((cid, "failed", salvage(f, exc)))
-
-    def close(cid: int, failed: str | None = None) -> None:
-        f = files.get(cid)
-        if f is None:
-            return
-        try:
-            if failed:
-                f.w.write_event(f.w.last_t_ns, "capture_failed", {"reason": failed})
-            f.w.finish(close=False)
-            os.replace(f.part, f.final)
-        except OSError as exc:
-            return fail(cid, exc)
-        f.w.abandon()
-        files.pop(cid)
-        info = {"recording": f.final.name, "kept_samples": f.w.samples, "reason": failed}
-        results.put((cid, "failed" if failed else "done", info))
-
-    running = True
-    while running:
-        while True:
-            try:
-                msg = control.get_nowait()
-            except queue.Empty:
-                break
-            if msg[0] == "stop":
-                running = False
-                break
-            if msg[0] == "recover":  # a file its dead predecessor left open
-                _, cid, part, final, why = msg
-                results.put((cid, "failed", _recover_left(part, final, why)))
-                continue
-            aborted.add(msg[1])
-            close(msg[1], failed=msg[2])
-        if not running:
-            break
-        try:
-            item = data.get(timeout=0.1)
-        except queue.Empty:
-            continue
-        kind, cid = item[0], item[1]
-        try:
-            if kind == "open":
-                aborted.discard(cid)
-                _, _, final, names, metadata, attachment, rate = item
-                part = final.with_name(final.name + PARTIAL_SUFFIX)
-                part.parent.mkdir(parents=True, exist_ok=True)
-                files[cid] = _File(TraceWriter(part, names, metadata, attachment, sample_rate_hz=rate), part, final)
-            elif cid in aborted or cid not in files:
-                continue
-            elif kind == "samples":
-                f = files[cid]
-                f.w.write_samples(item[2], item[3])
-                if time.monotonic() - f.looked > LOOK_EVERY_S:  # writes to a removed folder still succeed
-                    f.looked = time.monotonic()
-                    if not f.part.parent.is_dir():
-                        raise FileNotFoundError(errno.ENOENT, "the folder was removed", str(f.part.parent))
-            elif kind == "param":
-                files[cid].w.write_param(*item[2:])
-            elif kind == "event":
-                files[cid].w.write_event(*item[2:])
-            elif kind == "close":
-                close(cid)
-        except OSError as exc:  # a disk error fails that capture, never the writer
-            if cid in files:
-                fail(cid, exc)
-            else:
-                aborted.add(cid)
-                results.put((cid, "failed", {"reason": cause(exc, Path(item[2]).parent), "recording": None}))
-        except Exception as exc:
-            log.exception("capture writer")
-            fail(cid, exc)
-    for cid in list(files):  # stopping: finish what is open, readable
-        close(cid, failed="the server stopped during the capture")
-
-
-def _recover_left(part: Path, final: Path, why: str) -> dict:
-    try:
-        kept = recover(part, final)
-        part.unlink()
-        i = recording_info(final)
-        return {"reason": why, "recording": final.name, "kept_samples": kept, "kept_s": i["duration_s"]}
-    except FileNotFoundError:
-        return {"reason": why, "recording": None, "left": "nothing: no file was written yet"}
-    except Exception as exc:
-        return {"reason": why, "recording": None, "left": f"{part.name} as it was ({exc}): recovered at the next start"}
-
-
-def recover_partials(folder: Path) -> list[str]:
-    """Turn every ``*.mcap.part`` left by a crash into a readable ``*.mcap`` (marked recovered)."""
-    out = []
-    for part in sorted(Path(folder).glob(f"*.mcap{PARTIAL_SUFFIX}")):
-        final = part.with_name(part.name[: -len(PARTIAL_SUFFIX)])
-        try:
-            kept = recover(part, final)
-            part.unlink()
-            out.append(final.name)
-            log.warning("recovered %s: %d samples", final.name, kept)
-        except Exception:  # a file we cannot read at all stays where it is, for a human
-            log.exception("could not recover %s", part)
-    return out

@@ -1,10 +1,9 @@
 """The loop in a process of its own, as dSPACE ran it on its board and COCKPIT on the host.
 
 In one process the loop thread shares the interpreter lock with uvicorn, viser and the panel's
-sync thread (with three browsers and the loop in the real-time class, that lock alone still
-made p99 1.1 ms and max 4.8 ms; here 0.24 and 3.6: see the README's server section). Here a
-child process (spawned) runs the same :class:`LoopThread`, and the server sees it through the
-same two doors as before:
+sync thread, and that lock alone made the loop late by milliseconds with browsers watching
+(docs/performance.md). Here a child process (spawned) runs the same :class:`LoopThread`, and
+the server sees it through the same two doors as before:
 
 - :meth:`LoopProcess.submit` puts a validated command on a pipe to the child and returns a
   future, resolved when the child's answer comes back;
@@ -12,9 +11,10 @@ same two doors as before:
   process (blocks with the latest state, finished results, command answers), so consumers
   read the hub exactly as they did.
 
-The child never waits for this process: its loop thread puts each block on a local queue and
-goes on; a sender thread batches the queue into one pipe message at most every SEND_EVERY_S.
-If this process stops reading, the child drops blocks for display (counted in the state as
+What crosses the pipes is the loop section of :mod:`stribeck.server.messages`. The child never
+waits for this process: its loop thread puts each block on a local queue and goes on; a sender
+thread batches the queue into one pipe message at most every SEND_EVERY_S. If this process
+stops reading, the child drops blocks for display (counted in the state as
 ``blocks_not_shown``), never commands' answers, and the loop keeps its time. Captures are
 written from the child (its writer process is the child's child), so they hold every sample.
 """
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import functools
 import logging
 import multiprocessing as mp
 import os
@@ -36,10 +37,23 @@ from pathlib import Path
 from stribeck.core.params import NOMINAL_RIG
 from stribeck.core.proc import die_with_parent
 from stribeck.core.trace import Trace
+from stribeck.server.commands import CommandError
 from stribeck.server.hub import Hub
 from stribeck.server.live import LiveSettings
-from stribeck.server.loop_thread import CommandError, LoopThread
-from stribeck.server.procstat import RT_PRIORITY_HELPERS, freeze_after_full_collections, name_thread, set_realtime
+from stribeck.server.loop.thread import LoopThread
+from stribeck.server.messages import (
+    LoopAnswer,
+    LoopArtifact,
+    LoopBlock,
+    LoopCommand,
+    LoopLateness,
+    LoopOut,
+    LoopPublished,
+    LoopStop,
+    StateUpdate,
+)
+from stribeck.server.realtime import RT_PRIORITY_HELPERS, freeze_after_full_collections, name_thread, set_realtime
+from stribeck.server.state import LoopState
 
 log = logging.getLogger("stribeck.loop")
 
@@ -52,8 +66,12 @@ MAX_SAMPLES_PER_SEND = 2000
 """samples per pipe message at most (at x1 a block holds 50, at x10 500)"""
 MAX_SAMPLES_PER_S = 200_000
 """samples a second that leave the loop's process at most, whatever its speed: x10 sends
-100 000. At max speed the sender waits after each message for its share; at 1 M a second
-(500 messages of 2000) the server's CPU at max speed was 91 ms/s, at 200 000 58-70 ms/s"""
+100 000. At max speed the sender waits after each message for its share, since unpickling more
+cost the server's CPU more than the display gains (docs/performance.md)"""
+SLOW_STATE = ("captures", "cycle_rms_history_rps")
+"""state members the loop's snapshot keeps as the same object while they do not change: sent
+once, then named in :attr:`StateUpdate.same` (they are most of a state's pickled size, and the
+state goes 100 times a second)"""
 
 
 class _ChildHub:
@@ -61,7 +79,7 @@ class _ChildHub:
     local queue (never blocks); the sender thread ships them in order."""
 
     def __init__(self) -> None:
-        self.items: deque = deque()
+        self.items: deque[LoopPublished | LoopArtifact | LoopAnswer] = deque()
         self.wake = threading.Event()
         self.answered = threading.Event()
         """set with each command's answer: it ends the sender's rate wait (an answer arrives just
@@ -77,7 +95,7 @@ class _ChildHub:
         if len(self.items) >= MAX_QUEUED_BLOCKS:
             self.blocks_dropped += 1
             return 0
-        self.items.append(("block", trace, state))
+        self.items.append(LoopPublished(trace, state))
         self.wake.set()
         return 0
 
@@ -88,82 +106,109 @@ class _ChildHub:
         self.lateness.extend(zip(late_s, steal_s, strict=True))
 
     def set_artifact(self, name: str, value) -> None:
-        self.items.append(("artifact", name, value))
+        self.items.append(LoopArtifact(name, value))
         self.wake.set()
 
     def answer(self, cid: int, ok: bool, value) -> None:
-        self.items.append(("answer", cid, ok, value))
+        self.items.append(LoopAnswer(cid, ok, value))
         self.wake.set()
         self.answered.set()
 
 
-SLOW_STATE = ("captures", "cycle_rms_history_rps")
-"""state members the loop's snapshot keeps as the same object while they do not change (up to 50
-captures, 200 cycles: 30 kB pickled, 100 times a second, where the rest of the state is 4 kB)"""
-
-
-def _slim(state: dict, sent: dict) -> dict:
-    """``state`` without the SLOW_STATE members that are the very objects sent last time: their
-    names go in ``"_same"``, and the parent takes them from the state it holds."""
-    same = [k for k in SLOW_STATE if k in state and k in sent and state[k] is sent[k]]
-    sent.update({k: state[k] for k in SLOW_STATE if k in state})
+def _slim(state: LoopState, sent: dict) -> StateUpdate:
+    """``state`` without the SLOW_STATE members that are the very objects sent last time (None in
+    their place, their names in ``same``: the parent takes them from the state it holds); ``sent``
+    keeps the members as sent."""
+    same = tuple(k for k in SLOW_STATE if k in sent and getattr(state, k) is sent[k])
+    sent.update({k: getattr(state, k) for k in SLOW_STATE})
     if not same:
-        return state
-    return {**{k: v for k, v in state.items() if k not in same}, "_same": same}
+        return StateUpdate(state)
+    return StateUpdate(state.replace(**dict.fromkeys(same)), same)
+
+
+class _Batcher:
+    """The sender's side of the child hub's queue: each call of :meth:`take` drains it into one
+    pipe message, consecutive blocks merged into one."""
+
+    def __init__(self, hub: _ChildHub) -> None:
+        self.hub = hub
+        self._last_state: dict | None = None  # the state of the last block sent
+        self._sent: dict = {}  # the SLOW_STATE members last sent
+
+    def take(self) -> list[LoopOut]:
+        msg: list[LoopOut] = []
+        blocks: list[LoopPublished] = []
+        while self.hub.items:
+            match item := self.hub.items.popleft():
+                case LoopPublished():
+                    blocks.append(item)
+                case _:
+                    if blocks:  # keep order: a command's answer comes after the block that applied it
+                        msg.append(self._merged(blocks))
+                        blocks = []
+                    msg.append(item)
+        if blocks:
+            msg.append(self._merged(blocks))
+        late = [self.hub.lateness.popleft() for _ in range(len(self.hub.lateness))]
+        if late:
+            msg.append(LoopLateness(tuple(a for a, _ in late), tuple(b for _, b in late)))
+        return msg
+
+    def _merged(self, blocks: list[LoopPublished]) -> LoopBlock:
+        """One trace of the newest MAX_SAMPLES_PER_SEND samples of ``blocks`` (all of them at
+        x1 and x10; at max speed, where a block holds 10 000 samples of simulated time that
+        passes in a millisecond, the display gets the newest part of each batch)."""
+        n, keep = 0, []
+        for b in reversed(blocks):
+            keep.append(b.trace)
+            n += len(b.trace)
+            if n >= MAX_SAMPLES_PER_SEND:
+                break
+        tr = keep[0] if len(keep) == 1 else Trace.concat(keep[::-1])
+        if len(tr) > MAX_SAMPLES_PER_SEND:
+            tr = Trace({k: v[-MAX_SAMPLES_PER_SEND:] for k, v in tr.signals.items()}, tr.meta)
+        self.hub.blocks_dropped += len(blocks) - len(keep)
+        state = blocks[-1].state
+        update = _slim(state, self._sent) if state is not self._last_state else None
+        self._last_state = state
+        return LoopBlock(tr, update, self.hub.blocks_dropped)
 
 
 def _send_loop(hub: _ChildHub, out, stop: threading.Event) -> None:
     """The child's sender: drain the queue, merge consecutive blocks into one trace, send."""
     name_thread("stribeck-send")
-    last_state = None
-    sent: dict = {}  # the SLOW_STATE members last sent
+    batcher = _Batcher(hub)
     while not stop.is_set():
         hub.wake.wait(0.1)
         hub.wake.clear()
         hub.answered.clear()
-        msg: list = []
-        blocks: list[Trace] = []
-        state = None
-        while hub.items:
-            item = hub.items.popleft()
-            if item[0] == "block":
-                blocks.append(item[1])
-                state = item[2]
-                continue
-            if blocks:  # keep order: a command's answer comes after the block that applied it
-                msg.append(_merged(hub, blocks, state, state is not last_state, sent))
-                last_state, blocks = state, []
-            msg.append(item)
-        if blocks:
-            msg.append(_merged(hub, blocks, state, state is not last_state, sent))
-            last_state = state
-        late = [hub.lateness.popleft() for _ in range(len(hub.lateness))]
-        if late:
-            msg.append(("lateness", [a for a, _ in late], [b for _, b in late]))
+        msg = batcher.take()
         if msg:
             try:
                 out.send(msg)
             except (BrokenPipeError, EOFError, OSError):  # the server is gone
                 return
-        samples = sum(len(item[1]) for item in msg if item[0] == "block")
+        samples = sum(len(item.trace) for item in msg if isinstance(item, LoopBlock))
         hub.answered.wait(max(SEND_EVERY_S, samples / MAX_SAMPLES_PER_S))
 
 
-def _merged(hub: _ChildHub, blocks: list[Trace], state: dict, new_state: bool, sent: dict):
-    """One trace of the newest MAX_SAMPLES_PER_SEND samples of ``blocks`` (all of them at
-    x1 and x10; at max speed, where a block holds 10 000 samples of simulated time that
-    passes in a millisecond, the display gets the newest part of each batch)."""
-    n, keep = 0, []
-    for tr in reversed(blocks):
-        keep.append(tr)
-        n += len(tr)
-        if n >= MAX_SAMPLES_PER_SEND:
-            break
-    tr = keep[0] if len(keep) == 1 else Trace.concat(keep[::-1])
-    if len(tr) > MAX_SAMPLES_PER_SEND:
-        tr = Trace({k: v[-MAX_SAMPLES_PER_SEND:] for k, v in tr.signals.items()}, tr.meta)
-    hub.blocks_dropped += len(blocks) - len(keep)
-    return ("block", tr, _slim(state, sent) if new_state else None, hub.blocks_dropped)
+def _answer(hub: _ChildHub, cid: int, fut: cf.Future) -> None:
+    exc = fut.exception()
+    hub.answer(cid, exc is None, fut.result() if exc is None else exc)
+
+
+def _serve_commands(commands, lt: LoopThread, hub: _ChildHub) -> None:
+    """Submit each command from the pipe to the loop thread until a stop or the pipe's end."""
+    while True:
+        try:
+            item = commands.recv()
+        except (EOFError, OSError):  # the server closed the pipe or died
+            return
+        match item:
+            case LoopStop():
+                return
+            case LoopCommand(cid=cid, command=command, source=source):
+                lt.submit(command, source).add_done_callback(functools.partial(_answer, hub, cid))
 
 
 def loop_main(commands, out, settings: LiveSettings, recordings: Path, parent_pid: int) -> None:
@@ -178,26 +223,13 @@ def loop_main(commands, out, settings: LiveSettings, recordings: Path, parent_pi
     lt = LoopThread(hub, settings, recordings=recordings)
     lt.capture.writer.ensure_started()  # before the class below: the writer runs as a normal process
     helpers = set_realtime(RT_PRIORITY_HELPERS)  # this thread and the sender; the loop raises itself when paced
-    lt.extra_state = {"loop_process": {"pid": os.getpid(), "helpers": helpers}}
+    lt.loop_process = {"pid": os.getpid(), "helpers": helpers}
     stop = threading.Event()
     sender = threading.Thread(target=_send_loop, args=(hub, out, stop), name="stribeck-loop-sender", daemon=True)
     sender.start()
     lt.start()
     try:
-        while True:
-            try:
-                item = commands.recv()
-            except (EOFError, OSError):  # the server closed the pipe or died
-                break
-            if item[0] == "stop":
-                break
-            _, cid, command, source = item
-
-            def done(fut: cf.Future, cid=cid) -> None:
-                exc = fut.exception()
-                hub.answer(cid, exc is None, fut.result() if exc is None else exc)
-
-            lt.submit(command, source).add_done_callback(done)
+        _serve_commands(commands, lt, hub)
     finally:
         lt.shutdown()
         time.sleep(2 * SEND_EVERY_S)  # the last answers
@@ -228,7 +260,7 @@ class LoopProcess:
         self._futures: dict[int, cf.Future] = {}
         self._next = 0
         self._closed = False
-        self._state: dict = {}
+        self._state: LoopState | None = None  # the latest state, whole: the reader thread's alone
         self._not_shown = 0
         self._reader = threading.Thread(target=self._read, name="stribeck-loop-reader", daemon=True)
 
@@ -250,7 +282,7 @@ class LoopProcess:
             self._next += 1
             self._futures[self._next] = fut
             try:
-                self._cmd_w.send(("command", self._next, command, source))
+                self._cmd_w.send(LoopCommand(self._next, command, source))
             except (BrokenPipeError, OSError):
                 self._futures.pop(self._next)
                 fut.set_exception(CommandError("the loop process is not running"))
@@ -260,7 +292,7 @@ class LoopProcess:
         with self._lock:
             self._closed = True
             with contextlib.suppress(BrokenPipeError, OSError):
-                self._cmd_w.send(("stop",))
+                self._cmd_w.send(LoopStop())
         self.process.join(timeout_s)
         if self.process.is_alive():
             self.process.terminate()
@@ -276,38 +308,52 @@ class LoopProcess:
                 msg = self._out_r.recv()
             except (EOFError, OSError):
                 break
-            answered = False
-            for item in msg:
-                kind = item[0]
-                if kind == "block":
-                    _, tr, state, not_shown = item
-                    if state is not None and "_same" in state:  # members unchanged since the last
-                        same = state.pop("_same")
-                        state = {**state, **{k: self._state[k] for k in same}}
-                    if state is not None or not_shown != self._not_shown:
-                        self._state = {**(state or self._state), "blocks_not_shown": not_shown}
-                        self._not_shown = not_shown
-                    self.hub.publish(tr, self._state)
-                elif kind == "lateness":
-                    self.hub.record_lateness(item[1], item[2])
-                elif kind == "artifact":
-                    self.hub.set_artifact(item[1], item[2])
-                elif kind == "answer":
-                    _, cid, ok, value = item
-                    with self._lock:
-                        fut = self._futures.pop(cid, None)
-                    if fut is not None:
-                        fut.set_result(value) if ok else fut.set_exception(value)
-                    answered = True
-            if answered:
+            if self._take(msg):
                 self.hub.notify_command()
         self._out_r.close()
         self.process.join(1)
         code = self.process.exitcode
         if not self._closed:
             log.error("the loop process exited (code %s)", code)
-            self.hub.set_state({**self._state, "error": f"the loop process exited (code {code})"})
+            if self._state is not None:
+                self.hub.set_state(self._state.replace(error=f"the loop process exited (code {code})"))
         self._fail_pending(f"the loop process exited (code {code})")
+
+    def _take(self, msg: list[LoopOut]) -> bool:
+        """Hand each item of one message to the hub, in order; True where one answered a command."""
+        answered = False
+        for item in msg:
+            match item:
+                case LoopBlock():
+                    self._publish(item)
+                case LoopLateness(late_s=late_s, steal_s=steal_s):
+                    self.hub.record_lateness(late_s, steal_s)
+                case LoopArtifact(name=name, value=value):
+                    self.hub.set_artifact(name, value)
+                case LoopAnswer():
+                    self._resolve(item)
+                    answered = True
+        return answered
+
+    def _publish(self, block: LoopBlock) -> None:
+        update, not_shown = block.state, block.blocks_not_shown
+        if update is not None:  # the members named in `same` are unchanged since the last update
+            same = {k: getattr(self._state, k) for k in update.same}
+            self._state = update.values.replace(**same, blocks_not_shown=not_shown)
+            self._not_shown = not_shown
+        elif not_shown != self._not_shown and self._state is not None:
+            self._state = self._state.replace(blocks_not_shown=not_shown)
+            self._not_shown = not_shown
+        self.hub.publish(block.trace, self._state)
+
+    def _resolve(self, answer: LoopAnswer) -> None:
+        with self._lock:
+            fut = self._futures.pop(answer.cid, None)
+        if fut is not None:
+            if answer.ok:
+                fut.set_result(answer.value)
+            else:
+                fut.set_exception(answer.value)
 
     def _fail_pending(self, reason: str) -> None:
         with self._lock:

@@ -1,6 +1,6 @@
 """Diagnosis jobs, one service for the API (``/api/diagnoses``) and the panel's Diagnose tab:
-one job runs at a time, in a worker process of its own (:func:`stribeck.core.diagnosis.worker.
-diagnose_file`), and up to MAX_WAITING wait. Each job's state lives behind one lock and is
+one job runs at a time, in a worker process of its own (:func:`stribeck.server.services.
+diagnosis_worker.diagnose_file`), and up to MAX_WAITING wait. Each job's state lives behind one lock and is
 handed out as copies; the result is the same JSON as ``stribeck diagnose --json``.
 """
 
@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from stribeck.core.errors import StribeckError
+from stribeck.server.messages import PlotSeries
 
 log = logging.getLogger("stribeck.diagnoses")
 
@@ -25,7 +26,7 @@ MAX_WAITING = 4
 KEEP_DONE = 16
 """finished jobs kept (the oldest are dropped, with their reports)"""
 KEEP_SERIES = 2
-"""finished jobs whose plot series (:func:`stribeck.core.diagnosis.worker.plot_series`, a quarter MB each)
+"""finished jobs whose plot series (:class:`~stribeck.server.messages.PlotSeries`, a quarter MB each)
 are kept in memory"""
 
 
@@ -53,7 +54,7 @@ class Job:
     result: dict | None = None
     error: str | None = None
     report_dir: Path | None = None
-    series: dict | None = None
+    series: PlotSeries | None = None
     worker_pid: int | None = None
     cancel: threading.Event = field(default_factory=threading.Event)
 
@@ -107,9 +108,9 @@ class Diagnoses:
         with self._lock:
             return self._jobs[max(self._jobs)].public() if self._jobs else None
 
-    def series(self, job_id: int) -> dict | None:
-        """The finished job's plot series (``stribeck.core.diagnosis.worker.plot_series``; the arrays are
-        not copied: read only)."""
+    def series(self, job_id: int) -> PlotSeries | None:
+        """The finished job's plot series (the arrays are not copied: read only); None while it
+        runs, for an unknown job, or once KEEP_SERIES later jobs have finished."""
         with self._lock:
             job = self._jobs.get(job_id)
             return None if job is None else job.series
@@ -173,7 +174,7 @@ class Diagnoses:
                 log.exception("diagnosis job %s", job.id)
 
     def _diagnose(self, job: Job) -> None:
-        from stribeck.core.diagnosis.worker import diagnose_file
+        from stribeck.server.services.diagnosis_worker import diagnose_file
 
         def progress(fraction: float, text: str) -> None:
             if job.cancel.is_set():
@@ -188,7 +189,7 @@ class Diagnoses:
         report = Path(tempfile.mkdtemp(prefix="stribeck-report-"))
         state, result, series, error = "failed", None, None, None
         try:
-            doc = diagnose_file(
+            done = diagnose_file(
                 job.path,
                 progress=progress,
                 cancelled=job.cancel.is_set,
@@ -196,9 +197,7 @@ class Diagnoses:
                 report_dir=report,
                 started=started,
             )
-            series = doc.pop("_plot", None) or {"residual": None, "loop": None}
-            doc.pop("report", None)
-            state, result = "done", doc
+            state, result, series = "done", done.result, done.plot
         except CancelledError:
             state, error = "cancelled", "cancelled"
         except StribeckError as exc:

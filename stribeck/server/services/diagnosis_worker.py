@@ -2,6 +2,8 @@
 in the server's process it would take the interpreter lock from the real-time loop thread.
 
 :func:`diagnose_file` starts a spawned process, relays its progress and returns its result.
+The two sides talk in the messages of :mod:`stribeck.server.messages` (the diagnosis worker's
+section).
 """
 
 from __future__ import annotations
@@ -16,14 +18,66 @@ from pathlib import Path
 
 import numpy as np
 
+from stribeck.core.diagnosis.result import Series
 from stribeck.core.errors import DataError, StribeckError
 from stribeck.core.proc import die_with_parent
+from stribeck.server.messages import (
+    DiagnosisDone,
+    DiagnosisFailed,
+    DiagnosisOut,
+    DiagnosisProgress,
+    DiagnosisRefused,
+    DiagnosisRequest,
+    PlotSeries,
+)
 
 WORKER_NICE = 10
 """the diagnosis process's nice value: it yields the CPU to the loop and the web threads"""
+PLOT_POINTS = 4000
+"""samples per curve of the Diagnose tab's plots"""
 
 
-def _child_conn(path: str, out, report_dir: str | None) -> None:
+def plot_series(series: Series | None, points: int = PLOT_POINTS) -> PlotSeries:
+    """What the Diagnose tab draws of a diagnosis's signals (``diagnose(keep_series=True)``),
+    about ``points`` samples a curve: the current residual before and after the found effects,
+    standstill left out as in the metric, and the closed loop re-simulated before and after.
+    The worker sends these instead of the full signals (MB a job): unpickled in the server,
+    their arrays stayed in its heap."""
+    if series is None:
+        return PlotSeries()
+    t, u, nom = series.t, series.u, series.u_nominal
+    idx = np.flatnonzero(series.moving)
+    idx = idx[:: max(1, math.ceil(len(idx) / points))]
+    after = series.u_after
+    residual = tuple(np.array(a, dtype=float) for a in (t[idx], u[idx] - nom[idx], u[idx] - after[idx]))
+    sims = series.omega_sim_before, series.omega_sim_after
+    loop = None
+    if sims[0] is not None and sims[1] is not None:
+        n = min(len(t), len(sims[0]), len(sims[1]))
+        k = max(1, math.ceil(n / points))
+        loop = tuple(np.array(a[:n:k], dtype=float) for a in (t, series.omega, *sims))
+    return PlotSeries(residual, loop)
+
+
+def _diagnosis(request: DiagnosisRequest, say) -> DiagnosisDone:
+    """The diagnosis of the request's recording, its report written where asked."""
+    from stribeck.core.diagnosis.data import load
+    from stribeck.core.diagnosis.pipeline import diagnose
+
+    diagnosis = diagnose(load(request.path), progress=say, keep_series=True)
+    doc, report = diagnosis.to_json(), None
+    if request.report_dir is not None:
+        from stribeck.core.diagnosis.report import write_report
+
+        say(1.0, "drawing the figures")
+        try:
+            report = str(write_report(doc, diagnosis.series, request.report_dir))
+        except Exception as exc:  # the diagnosis stands without its figures
+            doc["report_error"] = f"{type(exc).__name__}: {exc}"
+    return DiagnosisDone(doc, plot_series(diagnosis.series), report)
+
+
+def _child(request: DiagnosisRequest, out) -> None:
     """The diagnosis process: its messages go up the pipe ``out`` (a Connection)."""
     die_with_parent()  # a killed server (or CLI) takes its diagnosis with it
     # tqdm's default lock is a multiprocessing RLock, registered with the server's resource
@@ -35,54 +89,46 @@ def _child_conn(path: str, out, report_dir: str | None) -> None:
     with contextlib.suppress(OSError):
         os.nice(WORKER_NICE)
     try:
-        from stribeck.core.diagnosis.data import load
-        from stribeck.core.diagnosis.pipeline import diagnose
-
-        doc = diagnose(load(path), progress=lambda f, s: out.send(("progress", f, s)), keep_series=True)
-        if report_dir is not None:
-            from stribeck.core.diagnosis.report import write_report
-
-            out.send(("progress", 1.0, "drawing the figures"))
-            try:
-                doc["report"] = str(write_report(doc, doc["_series"], report_dir))
-            except Exception as exc:  # the diagnosis stands without its figures
-                doc["report_error"] = f"{type(exc).__name__}: {exc}"
-        doc["_plot"] = plot_series(doc.pop("_series"))
-        out.send(("done", doc))
+        out.send(_diagnosis(request, lambda f, s: out.send(DiagnosisProgress(f, s))))
     except StribeckError as exc:
-        out.send(("refused", str(exc)))
+        out.send(DiagnosisRefused(str(exc)))
     except Exception as exc:  # reported to the parent, which logs it
-        out.send(("failed", f"{type(exc).__name__}: {exc}"))
+        out.send(DiagnosisFailed(f"{type(exc).__name__}: {exc}"))
     finally:
         out.close()
 
 
-PLOT_POINTS = 4000
-"""samples per curve of the Diagnose tab's plots"""
+def _start(request: DiagnosisRequest):
+    """The worker process, started, and the end of its pipe that reads its messages."""
+    ctx = mp.get_context("spawn")
+    # a pipe, not a Queue: a Queue's three semaphores outlived a worker killed mid-job (the
+    # resource tracker's "leaked semaphore" at the server's stop), and a pipe says EOF at once
+    # when the worker dies
+    reader, writer = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=_child, args=(request, writer), name="stribeck-diagnose", daemon=True)
+    try:
+        p.start()
+    finally:
+        writer.close()  # the child holds its own copy
+    return p, reader
 
 
-def plot_series(series: dict, points: int = PLOT_POINTS) -> dict:
-    """What the Diagnose tab draws of a diagnosis's signals (``diagnose(keep_series=True)``),
-    about ``points`` samples a curve: ``residual`` (t [s], current residual [A] before and after
-    the found effects, standstill left out as in the metric) and ``loop`` (t [s], the measured
-    velocity and the closed loop re-simulated before and after [rps]), each None where the
-    diagnosis has no such signals. The worker sends these instead of the full signals (MB a
-    job): unpickled in the server, their arrays stayed in its heap."""
-    t, u, nom = series.get("t"), series.get("u"), series.get("u_nominal")
-    if t is None or u is None or nom is None:
-        return {"residual": None, "loop": None}
-    moving = series.get("moving")
-    idx = np.arange(len(t)) if moving is None else np.flatnonzero(moving)
-    idx = idx[:: max(1, math.ceil(len(idx) / points))]
-    after = series.get("u_after", nom)
-    residual = tuple(np.array(a, dtype=float) for a in (t[idx], u[idx] - nom[idx], u[idx] - after[idx]))
-    sims = series.get("omega_sim_before"), series.get("omega_sim_after")
-    loop = None
-    if sims[0] is not None and sims[1] is not None and series.get("omega") is not None:
-        n = min(len(t), len(sims[0]), len(sims[1]))
-        k = max(1, math.ceil(n / points))
-        loop = tuple(np.array(a[:n:k], dtype=float) for a in (t, series["omega"], *sims))
-    return {"residual": residual, "loop": loop}
+def _next(p, reader, cancelled, t_end: float, timeout_s: float) -> DiagnosisOut:
+    """The worker's next message; RuntimeError when cancelled, late or gone without one."""
+    while True:
+        if cancelled():
+            raise RuntimeError("cancelled")
+        if reader.poll(0.2):
+            break
+        if time.monotonic() > t_end:
+            raise RuntimeError(f"the diagnosis took longer than {timeout_s:.0f} s")
+    try:
+        return reader.recv()
+    except EOFError:  # the worker is gone without its answer
+        p.join(timeout=5)
+        code = p.exitcode
+        how = f"was killed (signal {-code})" if code is not None and code < 0 else f"exited ({code})"
+        raise RuntimeError(f"the diagnosis process {how} without a result") from None
 
 
 def diagnose_file(
@@ -92,54 +138,29 @@ def diagnose_file(
     timeout_s: float = 600.0,
     report_dir: Path | None = None,
     started=None,
-) -> dict:
-    """The diagnosis of the recording at ``path`` (with ``_plot``, its :func:`plot_series`; with
-    ``report_dir`` also its report written there, ``doc["report"]`` the index), run in a spawned
-    process (``started(pid)`` is told its process id).
+) -> DiagnosisDone:
+    """The diagnosis of the recording at ``path`` (with ``report_dir`` also its report written
+    there), run in a spawned process (``started(pid)`` is told its process id).
     Raises DataError for a recording the diagnosis refuses, RuntimeError if it fails, is
     cancelled or takes longer than ``timeout_s``."""
-    ctx = mp.get_context("spawn")
-    # a pipe, not a Queue: a Queue's three semaphores outlived a worker killed mid-job (the
-    # resource tracker's "leaked semaphore" at the server's stop), and a pipe says EOF at once
-    # when the worker dies
-    reader, writer = ctx.Pipe(duplex=False)
-    p = ctx.Process(
-        target=_child_conn,
-        args=(str(path), writer, None if report_dir is None else str(report_dir)),
-        name="stribeck-diagnose",
-        daemon=True,
-    )
-    try:
-        p.start()
-    finally:
-        writer.close()  # the child holds its own copy
+    p, reader = _start(DiagnosisRequest(str(path), None if report_dir is None else str(report_dir)))
     if started is not None:
         started(p.pid)
     t_end = time.monotonic() + timeout_s
     try:
         while True:
-            if cancelled():
-                raise RuntimeError("cancelled")
-            if not reader.poll(0.2):
-                if time.monotonic() > t_end:
-                    raise RuntimeError(f"the diagnosis took longer than {timeout_s:.0f} s")
-                continue
-            try:
-                msg = reader.recv()
-            except EOFError:  # the worker is gone without its answer
-                p.join(timeout=5)
-                code = p.exitcode
-                how = f"was killed (signal {-code})" if code is not None and code < 0 else f"exited ({code})"
-                raise RuntimeError(f"the diagnosis process {how} without a result") from None
-            if msg[0] == "progress":
-                if progress is not None:
-                    progress(msg[1], msg[2])
-            elif msg[0] == "done":
-                return msg[1]
-            elif msg[0] == "refused":
-                raise DataError(msg[1])
-            else:
-                raise RuntimeError(msg[1])
+            match _next(p, reader, cancelled, t_end, timeout_s):
+                case DiagnosisProgress(fraction=fraction, text=text):
+                    if progress is not None:
+                        progress(fraction, text)
+                case DiagnosisDone() as done:
+                    return done
+                case DiagnosisRefused(reason=reason):
+                    raise DataError(reason)
+                case DiagnosisFailed(reason=reason):
+                    raise RuntimeError(reason)
+                case other:
+                    raise RuntimeError(f"the diagnosis process sent a {type(other).__name__}")
     finally:
         reader.close()
         if p.is_alive():

@@ -5,131 +5,26 @@ job's state; "Apply found effect" is the documented PATCH of the rig."""
 
 from __future__ import annotations
 
-import dataclasses
 import html
 import logging
-import math
 import re
 
-import numpy as np
 from pydantic import ValidationError
 
 from stribeck.core.errors import DataError, StribeckError
 from stribeck.core.experiments.informed import informed_from_diagnosis
 from stribeck.core.recording.store import DIAGNOSABLE_NAME, Store
-from stribeck.core.standin import CATALOGUE, make_effect
 from stribeck.server import commands as cm
-from stribeck.server.diagnoses import Diagnoses
+from stribeck.server.messages import PlotSeries
+from stribeck.server.services.diagnoses import Diagnoses
 from stribeck.web.context import Ctx
 from stribeck.web.inputs import Html
 from stribeck.web.plots import set_data, time_plot
-from stribeck.web.text import md, num, png_figure, table_html
+from stribeck.web.tabs.diagnose_view import found_effects, missing_md, ranking_html, summary_html, where_html
+from stribeck.web.text import png_figure
 
 log = logging.getLogger("stribeck.panel")
 NONE = "(none)"
-
-
-def found_effects(doc: dict | None) -> dict[str, dict]:
-    """The found effects in the catalogue's parameter names: the closed-loop check's when
-    it has them, else the fitted parameters the effect has (clipped to its limits)."""
-    if not doc or not doc.get("found"):
-        return {}
-    cl = (doc.get("closed_loop") or {}).get("effects") or {}
-    if cl:
-        return {n: dict(p) for n, p in cl.items()}
-    out = {}
-    fitted = {x["name"]: x.get("params") or {} for x in doc.get("effects", [])}
-    for name in doc["found"]:
-        cls = CATALOGUE.get(name)
-        if cls is None:
-            continue
-        names = {f.name for f in dataclasses.fields(cls)}
-        kw = {}
-        for k, v in fitted.get(name, {}).items():
-            if k not in names or v is None:
-                continue
-            if isinstance(v, float) and k in cls.LIMITS:
-                v = float(np.clip(v, *cls.LIMITS[k]))
-            kw[k] = v
-        try:
-            out[name] = make_effect(name, **kw).params()
-        except (StribeckError, TypeError, ValueError):
-            continue
-    return out
-
-
-def summary_html(doc: dict) -> str:
-    g, cl = doc["gap"], doc.get("closed_loop")
-    rows = [
-        ("datasheet model", num(g.get("datasheet"))),
-        ("re-identified (before)", num(g.get("before"))),
-        ("with the found effect(s) (after)", num(g.get("after"))),
-        ("unexplained (after / before)", num(g.get("unexplained"))),
-        (
-            "closed-loop velocity NRMSE",
-            f"{num(cl.get('nrmse_before'))} -> {num(cl.get('nrmse_after'))}"
-            if cl
-            else "- (no protocol in the recording)",
-        ),
-    ]
-    note = ""
-    if (g.get("before") or 0) > (g.get("datasheet") or math.inf):
-        note = (
-            "<p style='font-size:12px'>The re-identified model does worse than the datasheet on the held-out "
-            "samples: it was fitted on the other segments, and what it learnt there does not carry over. "
-            "The friction differs between segments (with position, time or direction): an effect the "
-            "nominal model lacks, not a wrong datasheet.</p>"
-        )
-    top = doc.get("top_effect") or "none (the residual is noise)"
-    head = f"top effect: {html.escape(top)}" + (
-        f" - found: {html.escape(', '.join(doc['found']))}" if doc.get("found") else ""
-    )
-    if (doc.get("verdict") or {}).get("text"):  # the verdict first
-        head = html.escape(doc["verdict"]["text"]) + "<br>" + head
-    return f"<p><b>{head}</b></p>" + table_html(("gap: " + g.get("metric", ""), "value"), rows, numeric=(1,)) + note
-
-
-def ranking_html(doc: dict) -> str:
-    rows = [
-        (
-            x["name"],
-            x.get("channel") or "-",
-            num(x.get("score")),
-            num(x.get("heldout_shrink"), floor=-10.0),
-            num(x.get("heldout_shrink_held"), floor=-10.0),
-            "yes" if x.get("significant") else "no",
-        )
-        for x in doc.get("effects", [])
-    ]
-    return (
-        "<p><b>Ranking</b> (shrink: share of the held-out gap the effect closes; held: the same against"
-        " the refit held within 5 % of the datasheet)</p>"
-        + table_html(("effect", "channel", "score", "shrink", "held", "significant"), rows, numeric=(2, 3, 4))
-    )
-
-
-def where_html(doc: dict) -> str:
-    rows = [
-        (
-            x.get("where") or "-",
-            x.get("kind") or "-",
-            num(x.get("share")),
-            "#" * max(0, min(10, round(10 * float(x.get("share") or 0.0)))),
-        )
-        for x in doc.get("locations", [])
-    ]
-    if not rows:
-        return ""
-    return "<p><b>Where the gap lies</b> (share of the re-identified model's residual)</p>" + table_html(
-        ("where", "kind", "share", ""), rows, numeric=(2,)
-    )
-
-
-def missing_md(doc: dict) -> str:
-    missing = doc.get("not_excited") or []
-    if not missing:
-        return "every catalogued effect is excited by this recording"
-    return "**Not revealed by this recording**\n\n" + "\n".join(f"- {md(x['name'])}: {md(x['why'])}" for x in missing)
 
 
 class DiagnoseTab:
@@ -278,7 +173,7 @@ class DiagnoseTab:
         self.rank.content = ranking_html(doc)
         self.where.content = where_html(doc)
         self.missing.content = missing_md(doc)
-        self._plot(self.jobs.series(job["id"]) or {})
+        self._plot(self.jobs.series(job["id"]) or PlotSeries())
         self._figures(job)
         top = doc.get("top_effect") or "none (the residual is noise)"
         self.status.content = (
@@ -287,8 +182,8 @@ class DiagnoseTab:
             f" - top effect: {top}"
         )
 
-    def _plot(self, series: dict) -> None:
-        residual, loop = series.get("residual"), series.get("loop")
+    def _plot(self, series: PlotSeries) -> None:
+        residual, loop = series.residual, series.loop
         self.residual.visible = residual is not None
         if residual is not None:
             set_data(self.residual, residual)

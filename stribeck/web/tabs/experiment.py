@@ -13,32 +13,34 @@ from stribeck.core.names import CONTROLLERS, REFERENCES
 from stribeck.core.standin import parse_effect
 from stribeck.core.standin.scenarios import scenario_names
 from stribeck.server import commands as cm
+from stribeck.server.state import LoopState
 from stribeck.web.context import Ctx
 from stribeck.web.header import rig_text
-from stribeck.web.inputs import Html, LiveInput, NumberField
+from stribeck.web.inputs import Html, NumberField
+from stribeck.web.liveinput import LiveInput
 from stribeck.web.text import duration
 
 
-def ident_text(st: dict, planned_s: float) -> str:
+def ident_text(st: LoopState, planned_s: float) -> str:
     """Where the identification stands: percentage and wall time left, or its result."""
-    ident = st.get("identification") or {}
-    if st.get("mode") == "identify":
+    ident = st.identification or {}
+    if st.mode == "identify":
         p = float(ident.get("progress", 0.0))
-        rtf = float(st.get("realtime_factor") or 0.0)
+        rtf = float(st.realtime_factor or 0.0)
         left = f"about {duration((1.0 - p) * planned_s / rtf)} left" if rtf > 0 and p > 0 else "starting"
-        return f"{100 * p:.0f} % of {planned_s:.0f} s simulated - {left} at x{st.get('speed')}"
+        return f"{100 * p:.0f} % of {planned_s:.0f} s simulated - {left} at x{st.speed}"
     if ident.get("pairs"):
         return f"done: {ident['pairs']} velocity-current pairs (Train uses them)"
     return "not run: Identify sweeps constant velocities and measures the current each needs"
 
 
-def training_text(st: dict) -> str:
-    tr = st.get("training") or {}
+def training_text(st: LoopState) -> str:
+    tr = st.training or {}
     state = tr.get("state")
     if state == "running":
         return f"epoch {tr.get('epoch')}: sum of squared errors {tr.get('sse') or 0:.3g} A^2"
     if state == "done":
-        net = (st.get("params") or {}).get("network") or {}
+        net = (st.params or {}).get("network") or {}
         in_use = net.get("W1") == tr.get("W1") and net.get("W2") == tr.get("W2")
         return (
             f"done after {tr['epoch']} epochs: sum of squared errors {tr['final_sse']:.3g} A^2 "
@@ -185,12 +187,12 @@ class ExperimentTab:
             self._shown[key] = value
             handle.value = value
 
-    def sync(self, st: dict) -> None:
-        p = st.get("params") or {}
+    def sync(self, st: LoopState) -> None:
+        p = st.params or {}
         if p:
             self._show("controller", self.controller, p["controller"])
             self.u_ref.show(p["u_ref_A"])
-            note = open_loop_note(st.get("mode"), st.get("controller"))
+            note = open_loop_note(st.mode, st.controller)
             if self._shown.get("u_ref_needs") != note:
                 self._shown["u_ref_needs"] = note
                 self.u_ref_needs.content = note
@@ -198,13 +200,13 @@ class ExperimentTab:
             if self._shown.get("rig", self) != rig:
                 self._shown["rig"] = rig
                 self.rig_text.content = rig_text(rig)
-        ident = st.get("identification") or {}
+        ident = st.identification or {}
         self.ident_bar.value = 100.0 * float(ident.get("progress", 0.0))
         self.ident_text.content = f"<div data-display='ident'>{html.escape(ident_text(st, self._planned_s))}</div>"
-        tr = st.get("training") or {}
+        tr = st.training or {}
         if tr.get("state") == "running":
             self.train_bar.value = min(99.0, 5.0 * tr.get("epoch", 0))
         elif tr.get("state") == "done":
             self.train_bar.value = 100.0
         self.train_text.content = f"<div data-display='training'>{html.escape(training_text(st))}</div>"
-        self.error_text.content = f"error: {st['error']}" if st.get("error") else ""
+        self.error_text.content = f"error: {st.error}" if st.error else ""

@@ -9,8 +9,10 @@ import html
 from stribeck.core.control import GAIN_RANGES, GAIN_UNITS
 from stribeck.core.params import W2_LIMIT_A
 from stribeck.server import commands as cm
+from stribeck.server.state import LoopState
 from stribeck.web.context import Ctx
-from stribeck.web.inputs import Html, LiveInput
+from stribeck.web.inputs import Html
+from stribeck.web.liveinput import LiveInput
 
 GAIN_STEPS = {
     "kp": 1e-4,
@@ -50,10 +52,10 @@ server's range)"""
 NEURONS = ("Stribeck", "viscous", "sign")
 
 
-def adapted_html(st: dict) -> str:
+def adapted_html(st: LoopState | None) -> str:
     """nfl_adaptive's output weights as adapted now, and how many updates made them."""
-    a = st.get("adaptation")
-    p = (st.get("params") or {}).get("adaptation") or {}
+    a = st.adaptation if st is not None else None
+    p = (st.params if st is not None else {}).get("adaptation") or {}
     if a is None:
         w, what = p.get("W2_A"), "(nfl_adaptive goes on from these)"
     else:
@@ -69,11 +71,13 @@ def adapted_html(st: dict) -> str:
 STATIC_CURVE_FROM = {"identification": "from the identification", "gains": "as these gains had it"}
 
 
-def presliding_html(st: dict) -> str:
+def presliding_html(st: LoopState | None) -> str:
     """The last presliding test: what it found and whether it went into the gains."""
-    if st.get("activity") == "presliding":
+    if st is None:
+        return "No presliding test yet."
+    if st.activity == "presliding":
         return "Presliding test running..."
-    pre = st.get("presliding")
+    pre = st.presliding
     if not pre:
         return "No presliding test yet."
     text = html.escape(pre["message"])
@@ -113,7 +117,7 @@ class GainsTab:
                 hint="a 0.5 s current sine at 0.2 F_S and 20 Hz, open loop, from rest: sigma0 and sigma1 from it, "
                 "the static curve from the identification (or these gains), kp and kv kept",
             ).on_click(lambda e: ctx.send(e.client, cm.PreslidingOp(op="presliding")))
-            self.presliding = Html(gui, presliding_html({}))
+            self.presliding = Html(gui, presliding_html(None))
         with gui.add_folder("Adaptation (nfl_adaptive)") as self.adapt_folder:
             self.adapt_on = gui.add_checkbox("Adapt", True, hint="RLS on the output weights while tracking")
             self.adapt_on.on_update(self._on_switch)
@@ -153,7 +157,7 @@ class GainsTab:
             gui.add_button("Reset adaptation").on_click(
                 lambda e: ctx.send(e.client, cm.ResetAdaptationOp(op="reset_adaptation"))
             )
-            self.adapted = Html(gui, adapted_html({}))
+            self.adapted = Html(gui, adapted_html(None))
         with gui.add_folder("Presets"):
             for name in ("paper-sim", "paper-exp"):
                 gui.add_button(f"{name} gains", hint=f"every controller's gains of {name}; the weights stay").on_click(
@@ -164,7 +168,7 @@ class GainsTab:
             ).on_click(lambda e: ctx.load_set(e.client, "paper-sim", part="network"))
         self._switch_shown: bool | None = None
         self._adapted_shown = ""
-        self._presliding_shown = presliding_html({})
+        self._presliding_shown = presliding_html(None)
 
     def _on_switch(self, e) -> None:
         if e.client is None:  # the sync thread showing the server's switch
@@ -180,8 +184,8 @@ class GainsTab:
         now[i] = v
         return self.ctx.patch_error(client, adaptation={key: now})
 
-    def sync(self, st: dict) -> None:
-        p = st.get("params")
+    def sync(self, st: LoopState) -> None:
+        p = st.params
         if not p:
             return
         for ctrl, folder in self.folders.items():

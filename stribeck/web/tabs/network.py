@@ -9,8 +9,10 @@ import viser.uplot as up
 
 from stribeck.core.network.model import make_weights
 from stribeck.server import commands as cm
+from stribeck.server.state import LoopState
 from stribeck.web.context import Ctx
-from stribeck.web.inputs import Html, LiveInput
+from stribeck.web.inputs import Html
+from stribeck.web.liveinput import LiveInput
 from stribeck.web.plots import AXES, LIN, PADDING, friction_curve, set_data
 
 NEURONS = ("Stribeck", "viscous", "sign")
@@ -88,8 +90,8 @@ class NetworkTab:
             return f"W1[{row}][{col}] is pruned (the network zeroes it): switch '{switch}' on first"
         return self.ctx.patch_error(client, network={"items": [{"which": which, "row": row, "col": col, "value": v}]})
 
-    def sync(self, st: dict) -> None:
-        net = (st.get("params") or {}).get("network")
+    def sync(self, st: LoopState) -> None:
+        net = (st.params or {}).get("network")
         if not net:
             return
         for (i, j), (on, val) in self.w1.items():

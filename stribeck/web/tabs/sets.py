@@ -6,7 +6,8 @@ from __future__ import annotations
 from pydantic import ValidationError
 
 from stribeck.core.errors import DataError
-from stribeck.server.paramsets import diff
+from stribeck.server.services.paramsets import diff
+from stribeck.server.state import LoopState
 from stribeck.web.context import Ctx
 
 
@@ -27,7 +28,7 @@ class SetsTab:
         if not self.ctx.allowed(e.client):
             return
         try:
-            self.ctx.sets.save(self.set_name.value, self.ctx.state()["params"])
+            self.ctx.sets.save(self.set_name.value, self.ctx.state().params)
         except (DataError, ValidationError) as exc:
             self.ctx.notify(e.client, "Sets", str(exc))
             return
@@ -36,7 +37,7 @@ class SetsTab:
 
     def _on_compare(self, e) -> None:
         self._compared = self.set_list.value
-        self._show_diff(self.ctx.state()["params"])
+        self._show_diff(self.ctx.state().params)
 
     def _show_diff(self, params: dict) -> None:
         self._compared_against = params
@@ -52,8 +53,8 @@ class SetsTab:
             else f"no difference from {self._compared}"
         )
 
-    def sync(self, st: dict) -> None:
+    def sync(self, st: LoopState) -> None:
         """A shown comparison follows the live settings (after a Load, a typed gain)."""
-        params = st.get("params")
+        params = st.params
         if self._compared is not None and params and params != self._compared_against:
             self._show_diff(params)

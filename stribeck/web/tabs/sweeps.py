@@ -1,5 +1,5 @@
 """The Sweeps tab: run an example sweep (``stribeck sweep --example NAME``) on a local Dask
-cluster whose workers run below the loop (:mod:`stribeck.server.sweeps`), watch its progress, see its
+cluster whose workers run below the loop (:mod:`stribeck.server.services.sweeps`), watch its progress, see its
 heat map, and load the best point's gains into the live rig."""
 
 from __future__ import annotations
@@ -8,7 +8,8 @@ import logging
 
 from stribeck.core.errors import StribeckError
 from stribeck.core.sweep.spec import example_names
-from stribeck.server.sweeps import MAX_WORKERS, SweepJobs
+from stribeck.server.services.sweeps import MAX_WORKERS, SweepJobs
+from stribeck.server.state import LoopState
 from stribeck.web.context import Ctx
 from stribeck.web.inputs import NumberField
 from stribeck.web.text import png_figure
@@ -67,7 +68,7 @@ class SweepsTab:
             self.ctx.notify(e.client, "Sweeps", f"loaded {text}", error=False)
 
     # --- the sync thread --------------------------------------------------------------------
-    def sync(self, st: dict) -> None:
+    def sync(self, st: LoopState) -> None:
         job = self.jobs.latest()
         if job is None:
             return

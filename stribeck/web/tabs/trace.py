@@ -14,6 +14,7 @@ from stribeck.core.recording.store import Store
 from stribeck.core.recording.view import csv_bytes
 from stribeck.core.recording.view import view as view_recordings
 from stribeck.server import commands as cm
+from stribeck.server.state import LoopState
 from stribeck.web.context import Ctx
 from stribeck.web.inputs import Html, NumberField
 from stribeck.web.plots import LIN, set_data
@@ -185,8 +186,8 @@ class TraceTab:
             ("recording", "signal", "aligned", "cycles", "RMS per cycle [rps]"), rows, numeric=(3,)
         )
 
-    def sync(self, st: dict) -> None:
-        caps = st.get("captures") or []
+    def sync(self, st: LoopState) -> None:
+        caps = st.captures or []
         if not caps:
             return
         self.cap_status.content = "\n".join(

@@ -1,0 +1,34 @@
+"""What ``stribeck serve`` starts a server with: ports, token, folders, the loop's kind, limits."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass
+class ServeConfig:
+    """A server's settings, from ``stribeck serve``'s options."""
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    token: str | None = None
+    speed: str = "1"
+    recordings: Path = Path("recordings")
+    paramsets: Path = Path("paramsets")
+    panel_port: int | None = None
+    """the viser panel's port; None = no panel"""
+    panel: Callable[..., Any] | None = None
+    """builds the panel: ``panel(lt, hub, cfg, diagnoses)`` -> an object with ``stop()``; handed in
+    by the entry point (``stribeck.cli``), so the server never imports the page"""
+    loop: str = "process"
+    """where the loop runs: "process" (a child process: its own interpreter lock) or "thread"
+    (in this process: tests that reach into the loop)"""
+    max_clients: int = 64
+    """websocket clients at once; one more is closed with code 1013 (try again later)"""
+    max_browsers: int = 8
+    """panel browsers at once; one more is refused with a notice (see stribeck/web/browsers.py)"""
+    allowed_origins: tuple[str, ...] = ()
+    """extra origins (scheme://host:port) allowed on the websocket, beyond loopback and host"""

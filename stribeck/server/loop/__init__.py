@@ -1,0 +1,1 @@
+"""The loop: its process, its thread, its pacing and its training job."""

@@ -1,0 +1,1 @@
+"""Services that the API and the panel/CLI both call."""
