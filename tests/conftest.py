@@ -27,6 +27,9 @@ def pytest_collection_modifyitems(items):
     for item in items:
         if "browser" in item.fixturenames:
             item.add_marker(pytest.mark.browser)
+            # under pytest-xdist (--dist loadgroup) one worker takes every browser test in turn:
+            # two chromiums at once on two cores starve the servers they watch
+            item.add_marker(pytest.mark.xdist_group("browser"))
         if "served" in item.fixturenames or _serves(item.module):
             item.add_marker(pytest.mark.server)
         elif "browser" not in item.fixturenames:
@@ -65,12 +68,14 @@ def browser():
 
 
 @pytest.fixture
-def served(tmp_path):
-    """A real server with the panel: (API base URL, panel URL, its folder)."""
+def served(tmp_path, request):
+    """A real server with the panel: (API base URL, panel URL, its folder); its 3-D view paused
+    unless the test is marked ``animated``."""
     from serverutil import app_of, running_server
 
     from stribeck.bench.subprocess_server import free_port
 
-    with running_server(tmp_path, panel_port=free_port()) as (base, server):
+    animate = request.node.get_closest_marker("animated") is not None
+    with running_server(tmp_path, panel_port=free_port(), animate=animate) as (base, server):
         panel = app_of(server).state.panel
         yield base, f"http://127.0.0.1:{panel.port}", tmp_path

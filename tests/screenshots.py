@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> None:
     from stribeck.bench.subprocess_server import CHROMIUM, CHROMIUM_ARGS, free_port
 
     tmp = Path(tempfile.mkdtemp())
-    with running_server(tmp, panel_port=free_port()) as (base, server), sync_playwright() as p:
+    with running_server(tmp, panel_port=free_port(), animate=True) as (base, server), sync_playwright() as p:
         url = f"http://127.0.0.1:{app_of(server).state.panel.port}"
         browser = p.chromium.launch_persistent_context(
             tempfile.mkdtemp(), executable_path=CHROMIUM, args=CHROMIUM_ARGS, viewport={"width": 1400, "height": 900}

@@ -38,16 +38,18 @@ def running_server(tmp_path, **kw):
         from stribeck.web.panel import make_panel
 
         kw.setdefault("panel", make_panel)
+        # these browsers have no GPU: the 3-D view starts paused (`serve --no-animate`) unless asked for
+        kw.setdefault("animate", False)
     cfg = ServeConfig(port=port, paramsets=tmp_path / "paramsets", recordings=tmp_path / "recordings", **kw)
     server = make_server(cfg)
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     base = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 30
-    while not server.started:
-        assert time.monotonic() < deadline, "server did not start"
-        time.sleep(0.02)
-    try:
+    try:  # a server that fails to start is stopped too, with its loop process
+        while not server.started:
+            assert thread.is_alive() and time.monotonic() < deadline, "server did not start"
+            time.sleep(0.02)
         yield base, server
     finally:
         server.should_exit = True

@@ -123,7 +123,8 @@ def test_decimated_pretrigger_level_capture(srv):
 
 def test_mode_and_cycle_triggers_repeat_and_param_log(srv):
     base, _, folder = srv
-    m = arm(base, signals=["omega"], length_s=0.2, trigger={"kind": "mode", "to": "track"}, label="mode")
+    # 2 s of track: room for the PATCH that follows the mode change on a loaded machine
+    m = arm(base, signals=["omega"], length_s=2.0, trigger={"kind": "mode", "to": "track"}, label="mode")
     cy = arm(base, signals=["omega"], length_s=0.1, trigger={"kind": "cycle"}, repeat=2, label="cyc")
     time.sleep(0.2)
     r = httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).json()
@@ -232,7 +233,11 @@ def test_a_writer_that_cannot_keep_up_fails_loudly(tmp_path):
         path = tmp_path / "recordings" / c["recording"] if c["recording"] else None
     assert path is not None
     check_structure(path)  # the file is closed readable, with the failure in its events
-    assert read_recording(path).events[-1]["kind"] == "capture_failed"
+    rec = read_recording(path)
+    assert rec.events[-1]["kind"] == "capture_failed"
+    # what was lost and what was queued add up to the capture's length; the file holds at most what was queued
+    queued = c["samples_per_file"] - c["samples_lost"]
+    assert 0 < len(rec.trace) <= queued < c["samples_per_file"]
 
 
 @pytest.mark.slow

@@ -209,6 +209,7 @@ def test_backlash_is_found_with_its_play_and_closes_the_gap():
     assert 0.010 < top["params"]["gap_rev"] < 0.025  # the play and the contact's compliance trade a little
 
 
+@pytest.mark.slow
 def test_a_drift_beside_a_gear_play_is_found_second_with_its_fall():
     effects = (make_effect("backlash", gap_rev=0.018), make_effect("thermal_drift", fall_per_min=0.3))
     doc = diagnose(record("gap-probe", build_standin(None, effects, seed=SEED), seed=SEED), closed_loop=False).to_json()

@@ -8,13 +8,16 @@ import httpx
 import numpy as np
 import pytest
 from pagekit import ARTIFACTS, T, charts, gain_box, open_page, until
-from serverutil import wait_state
+from serverutil import app_of, running_server, wait_state
+
+from stribeck.bench.subprocess_server import free_port
 
 
 def display(page, name: str) -> str:
     return page.locator(f"[data-display='{name}']").inner_text(timeout=T)
 
 
+@pytest.mark.animated
 def test_page_loads_and_is_drawn(browser, served):
     _, url, _ = served
     page = open_page(browser, url)
@@ -36,6 +39,25 @@ def test_page_loads_and_is_drawn(browser, served):
     tops = {tab: page.get_by_role("tab", name=tab).bounding_box()["y"] for tab in tabs[:-1]}
     assert len(set(tops.values())) == 1, f"the control panel's tabs wrap: {tops}"
     page.close()
+
+
+def test_a_paused_view_stays_put_until_animate_is_ticked(browser, tmp_path):
+    """``serve --no-animate``: the box unticked, the carriage still while the rig tracks, and
+    moving once a person ticks the box."""
+    with running_server(tmp_path, panel_port=free_port(), animate=False) as (base, server):
+        panel = app_of(server).state.panel
+        page = open_page(browser, f"http://127.0.0.1:{panel.port}")
+        box = page.get_by_label("Animate 3-D view")
+        box.wait_for(timeout=T)
+        assert not box.is_checked()
+        start = tuple(panel.scene.carriage.position)
+        httpx.post(f"{base}/api/mode", json={"mode": "track", "controller": "nfl"}).raise_for_status()
+        wait_state(base, lambda s: abs(s["signals"].get("x", 0.0)) > 1e-3)
+        time.sleep(0.5)
+        assert tuple(panel.scene.carriage.position) == start, "a paused view moved"
+        box.check()
+        until(lambda: tuple(panel.scene.carriage.position) != start, what="the carriage to move")
+        page.close()
 
 
 def test_slider_changes_the_gain_on_the_server(browser, served):

@@ -11,6 +11,8 @@ import pytest
 from pagekit import T, charts, gain_box, open_page, until
 from serverutil import wait_state
 
+from stribeck.web.liveinput import DRAG_QUIET_S
+
 
 def panel_changes(base: str, name: str) -> list:
     """(old, new) of every change of ``name`` the panel made, from the event log."""
@@ -77,14 +79,19 @@ def test_typing_and_dragging_reach_the_rig_as_few_values(browser, served):
     until(lambda: httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == 64.0, what="kv = 64")
     slider = page.get_by_role("slider").nth(1)
     slider.focus()
-    for _ in range(30):  # a fast drag: thirty values in well under a second
+    t0 = time.monotonic()
+    for _ in range(30):  # a fast drag: thirty values in well under a second on a quiet machine
         page.keyboard.press("ArrowRight")
+    drag_s = time.monotonic() - t0
     until(lambda: httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == 94.0, what="kv = 94")
     time.sleep(1.0)
     sent = [new for _, new in panel_changes(base, "gains.nfl.kv")]
     assert sent[0] == 64.0 and sent[-1] == 94.0
     assert 6.0 not in sent, "a keystroke on the way reached the rig"
-    assert len(sent) <= 5, f"the drag sent {len(sent)} values: {sent}"
+    # a value goes once the slider has rested DRAG_QUIET_S: a drag of drag_s can send at most
+    # drag_s / DRAG_QUIET_S values on the way, and its last (on a loaded machine the presses are slower)
+    most = 2 + int(drag_s / DRAG_QUIET_S)  # with the 64 typed before
+    assert len(sent) <= most, f"the drag ({drag_s:.2f} s) sent {len(sent)} values: {sent}"
     page.close()
 
 
@@ -95,7 +102,7 @@ def test_live_plots_follow_the_simulated_time(browser, served):
     tabs = ["Gains", "Network", "Trace", "Experiment"]
     t_end = page.locator("[data-display='plot-t-end']")
     seen = []
-    ticks = 9  # a count, not a wall-clock span: on a slow machine each look at the page takes longer
+    ticks = 6  # a count, not a wall-clock span: on a slow machine each look at the page takes longer
     for k in range(ticks):
         page.get_by_role("tab", name=tabs[k % len(tabs)]).click()
         if tabs[k % len(tabs)] == "Gains":

@@ -157,6 +157,7 @@ def test_a_stop_during_a_diagnosis_leaks_nothing(tmp_path):
     _stopped_clean(rc, log, [worker])
 
 
+@pytest.mark.slow
 def test_a_traced_server_says_where_its_memory_grew(tmp_path):
     """A first SIGUSR2 (the soak's --trace-memory) starts tracemalloc, a second writes what was
     allocated since and is still held, with the traced total; the server serves on and stops

@@ -20,11 +20,13 @@ def cmd_diagnose(args) -> None:
     if args.validate:
         raise StribeckError("--validate needs --adapter emps")
     from stribeck.core.diagnosis.data import load
+
+    trace = load(args.file)  # before the heavy imports, so that a bad file is told at once
     from stribeck.core.diagnosis.pipeline import diagnose
     from stribeck.core.diagnosis.report import format_diagnosis
 
     with _progress(not args.json) as say:
-        diagnosis = diagnose(load(args.file), device=args.device, progress=say, keep_series=bool(args.report))
+        diagnosis = diagnose(trace, device=args.device, progress=say, keep_series=bool(args.report))
     doc, series = diagnosis.to_json(), diagnosis.series
     if args.report:
         from stribeck.core.diagnosis.report import write_report

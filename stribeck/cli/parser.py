@@ -189,6 +189,11 @@ def _serve_commands(add) -> None:
         default=8,
         help="panel browsers at once (default 8); one more is refused with a notice and tries again each second",
     )
+    s.add_argument(
+        "--no-animate",
+        action="store_true",
+        help="start with the 3-D view paused (for browsers without a GPU); the Experiment tab turns it on",
+    )
     s.add_argument("--token", help="commands need this token (or set STRIBECK_TOKEN)")
     s.add_argument("--recordings", default="recordings", help="folder for captures")
     s.add_argument("--paramsets", default="paramsets", help="folder for saved parameter sets")

@@ -30,5 +30,8 @@ class ServeConfig:
     """websocket clients at once; one more is closed with code 1013 (try again later)"""
     max_browsers: int = 8
     """panel browsers at once; one more is refused with a notice (see stribeck/web/browsers.py)"""
+    animate: bool = True
+    """the 3-D view starts moving with the rig (the Experiment tab's "Animate 3-D view"); off for a
+    machine without a GPU, whose browser re-renders each move in software"""
     allowed_origins: tuple[str, ...] = ()
     """extra origins (scheme://host:port) allowed on the websocket, beyond loopback and host"""

@@ -101,6 +101,7 @@ def serve(args, panel=None) -> int:
         panel=panel,
         max_clients=args.max_clients,
         max_browsers=args.max_browsers,
+        animate=not args.no_animate,
         loop=args.loop,
     )
     server = make_server(cfg)

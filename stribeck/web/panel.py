@@ -69,6 +69,7 @@ class Panel:
         diagnoses: Diagnoses,
         rig,
         max_browsers: int = 8,
+        animate: bool = True,
     ) -> None:
         """``submit(command, source)`` is the loop thread's command path; ``rig`` its
         parameters (read only); at most ``max_browsers`` watch (see :mod:`stribeck.web.browsers`)."""
@@ -100,7 +101,7 @@ class Panel:
         self.header = Header(self.ctx, gui)
         tabs = gui.add_tab_group()
         with tabs.add_tab("Experiment"):
-            self.experiment = ExperimentTab(self.ctx, gui)
+            self.experiment = ExperimentTab(self.ctx, gui, animate=animate)
         with tabs.add_tab("Gains"):
             self.gains = GainsTab(self.ctx, gui)
         with tabs.add_tab("Network"):
@@ -187,4 +188,5 @@ def make_panel(lt, hub: Hub, cfg, diagnoses: Diagnoses) -> Panel:
         diagnoses=diagnoses,
         rig=lt.rig,
         max_browsers=cfg.max_browsers,
+        animate=cfg.animate,
     )

@@ -241,7 +241,7 @@ class CaptureEngine:
         t_ns = np.round(full["t"] * 1e9).astype(np.int64)
         for i in range(0, len(full), ITEM_SAMPLES):  # the queue is bounded in items: keep them small
             cols = {k: full[k][i : i + ITEM_SAMPLES] for k in names}
-            if not self._put(c, CaptureSamples(c.id, t_ns[i : i + ITEM_SAMPLES], cols)):
+            if not self._put(c, CaptureSamples(c.id, t_ns[i : i + ITEM_SAMPLES], cols), pending=len(full) - i):
                 return
         if c.sent >= c.total:
             c.state, c.closing_since = "closing", time.monotonic()
@@ -257,14 +257,13 @@ class CaptureEngine:
                 detail = {k: v for k, v in e.items() if k not in ("t_s", "kind")}
                 self._put(c, CaptureEvent(c.id, t_ns, e["kind"], detail))
 
-    def _put(self, c: Capture, item: WriterItem) -> bool:
+    def _put(self, c: Capture, item: WriterItem, pending: int = 0) -> bool:
+        """Queue ``item``; ``pending`` is the samples of this block not yet queued, ``item``'s among them."""
         try:
             self.writer.data.put_nowait(item)
             return True
         except queue.Full:
-            lost = (c.total - c.sent) // c.req.decimation
-            if isinstance(item, CaptureSamples):
-                lost += len(item.columns)
+            lost = (c.total - c.sent) // c.req.decimation + pending
             self._fail(c, f"the writer could not keep up: {lost} samples lost", lost=lost)
             return False
 

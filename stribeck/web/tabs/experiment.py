@@ -68,7 +68,7 @@ def open_loop_note(mode: str | None, running: str | None) -> str:
 
 
 class ExperimentTab:
-    def __init__(self, ctx: Ctx, gui) -> None:
+    def __init__(self, ctx: Ctx, gui, animate: bool = True) -> None:
         self.ctx = ctx
         self._planned_s = planned_duration_s(dt_s=ctx.dt_s)
         mode = gui.add_button_group("Mode", ("Identify", "Train", "Track"))
@@ -123,7 +123,7 @@ class ExperimentTab:
             self.rig_text = gui.add_markdown("rig: nominal")
         self.animate = gui.add_checkbox(
             "Animate 3-D view",
-            True,
+            animate,
             hint="every move re-renders the scene in every browser; pause it on a machine without a GPU",
         )
         if ctx.token:
