@@ -3,7 +3,6 @@ from stribeck.core.numba_cache import use_numba_cache_dir
 use_numba_cache_dir()  # before any compiled module is imported
 
 import inspect
-import tempfile
 from functools import cache
 from pathlib import Path
 
@@ -47,24 +46,30 @@ settings.register_profile("stribeck", deadline=None, max_examples=200)
 settings.load_profile("stribeck")
 
 
+class Chromium:
+    """Debian's chromium; each page opens in a browser context of its own, closed with it, so
+    that no idle keep-alive socket of a closed page holds the server's stop."""
+
+    def __init__(self, browser) -> None:
+        self._browser = browser
+
+    def new_page(self):
+        return self._browser.new_page(viewport={"width": 1400, "height": 900}, accept_downloads=True)
+
+
 @pytest.fixture(scope="module")
 def browser():
-    """Debian's chromium, driven by Playwright, at 1400x900."""
+    """Debian's chromium, driven by Playwright, its pages at 1400x900."""
     playwright = pytest.importorskip("playwright.sync_api")
     from stribeck.bench.subprocess_server import CHROMIUM, CHROMIUM_ARGS
 
     if not Path(CHROMIUM).exists():
         pytest.fail("Debian's chromium is not installed (apt-get install chromium)")
     with playwright.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            tempfile.mkdtemp(),
-            executable_path=CHROMIUM,
-            args=CHROMIUM_ARGS,
-            viewport={"width": 1400, "height": 900},
-            accept_downloads=True,
-        )
-        yield ctx
-        ctx.close()
+        # launch() gives the browser a fresh --user-data-dir of Playwright's own
+        br = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield Chromium(br)
+        br.close()
 
 
 @pytest.fixture

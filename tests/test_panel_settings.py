@@ -78,6 +78,9 @@ def test_typing_and_dragging_reach_the_rig_as_few_values(browser, served):
     box.press_sequentially("64", delay=40)  # keystroke by keystroke: 6, then 64
     until(lambda: httpx.get(f"{base}/api/params").json()["gains"]["nfl"]["kv"] == 64.0, what="kv = 64")
     slider = page.get_by_role("slider").nth(1)
+    # as a person does, drag once the track shows the typed value: the panel moves it there
+    # after the commit, and a drag begun before would be overwritten on a loaded machine
+    until(lambda: slider.get_attribute("aria-valuenow") == "64", what="the track to show 64")
     slider.focus()
     t0 = time.monotonic()
     for _ in range(30):  # a fast drag: thirty values in well under a second on a quiet machine

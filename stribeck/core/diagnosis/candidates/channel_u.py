@@ -100,21 +100,12 @@ def cand_position_friction(rec, nom, device="cpu"):
         return None
     x = rec.position_m
     lev = _levels(rec.omega, nom)
-
-    def cols(p):
-        if p[0] == "sine":
-            a = 2 * np.pi * x / p[1]
-            return np.column_stack([lev * np.sin(a), lev * np.cos(a)])
-        d = x - p[1]
-        b = np.where(np.abs(d) < p[2] / 2, 0.5 * (1 + np.cos(2 * np.pi * d / p[2])), 0.0)
-        return np.column_stack([lev * b, np.zeros_like(b)])
-
     waves = np.geomspace(0.04, 0.25, 28)
     lo, hi = np.percentile(x, [1, 99])
     centers = np.linspace(lo, hi, 24)
     widths = np.array([0.01, 0.015, 0.02, 0.025, 0.035])
     grid = [("sine", lam) for lam in waves] + [("bump", c, wd) for c in centers for wd in widths]
-    best = grid[scan_extra(base_design(rec, nom), np.stack([cols(p) for p in grid]), u_channel(rec), rec, device)[0]]
+    best = grid[scan_extra(base_design(rec, nom), _stroke_designs(x, lev, grid), u_channel(rec), rec, device)[0]]
     if best[0] == "sine":  # the neighbours' wavelengths, the best one in the middle
         step = waves[1] / waves[0]
         fine = [("sine", lam) for lam in best[1] * np.geomspace(1 / step, step, 9)]
@@ -131,7 +122,23 @@ def cand_position_friction(rec, nom, device="cpu"):
             return {"shape": "sine", "amplitude": amp, "wavelength_m": float(p[1]), "phase_rad": phase}
         return {"shape": "bump", "amplitude": float(c[-2]), "center_m": float(p[1]), "width_m": float(p[2])}
 
-    return _u_fitted("position_friction", rec, nom, np.stack([cols(p) for p in fine]), params, 4, device)
+    return _u_fitted("position_friction", rec, nom, _stroke_designs(x, lev, fine), params, 4, device)
+
+
+def _stroke_designs(x: np.ndarray, lev: np.ndarray, grid: list) -> np.ndarray:
+    """The extra columns of each grid point, B x N x 2: level times sin and cos of 2 pi x /
+    wavelength, or level times a raised-cosine bump and a zero column (x [m], lev [A]); written
+    in place, as stacking a list of them cost a third of a diagnosis."""
+    E = np.zeros((len(grid), len(x), 2))
+    for b, p in enumerate(grid):
+        if p[0] == "sine":
+            a = 2 * np.pi * x / p[1]
+            np.multiply(lev, np.sin(a), out=E[b, :, 0])
+            np.multiply(lev, np.cos(a), out=E[b, :, 1])
+            continue
+        d = x - p[1]
+        np.multiply(lev, np.where(np.abs(d) < p[2] / 2, 0.5 * (1 + np.cos(2 * np.pi * d / p[2])), 0.0), out=E[b, :, 0])
+    return E
 
 
 def cand_cogging(rec, nom, device="cpu"):
