@@ -33,8 +33,8 @@ class RigScene:
         # frame, and a moving carriage keeps it rendering. Three browsers drawing in software
         # (this machine's headless chromium) showed 6.6 page updates/s with them, 11.0 without.
         sc.configure_default_lights(cast_shadow=False)
-        # No image-based lighting: prefiltering viser's HDRI held a GPU-less browser's page for
-        # about 4 s after it first drew, every click waiting; a hemisphere light fills instead.
+        # No image-based lighting: a browser without a GPU prefilters viser's HDRI in software,
+        # and its new page takes no click until that is done (docs/panel.md); a hemisphere fills.
         sc.configure_environment_map(None)
         sc.add_light_hemisphere("/light/fill", sky_color=(255, 255, 255), ground_color=(110, 110, 120), intensity=2.2)
         half = rig.stroke_m + 0.03

@@ -128,7 +128,7 @@ def cand_position_friction(rec, nom, device="cpu"):
 def _stroke_designs(x: np.ndarray, lev: np.ndarray, grid: list) -> np.ndarray:
     """The extra columns of each grid point, B x N x 2: level times sin and cos of 2 pi x /
     wavelength, or level times a raised-cosine bump and a zero column (x [m], lev [A]); written
-    in place, as stacking a list of them cost a third of a diagnosis."""
+    in place rather than stacked from a list, which copied every design once more."""
     E = np.zeros((len(grid), len(x), 2))
     for b, p in enumerate(grid):
         if p[0] == "sine":
