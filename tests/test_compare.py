@@ -114,13 +114,18 @@ def test_targets_are_measured_from_the_rows():
     assert t["not_following"] == ["pid", "lugre", "nfl_informed"]
 
 
+def _found(doc: dict, names: list[str]) -> dict:
+    """``doc`` with ``names`` found, each with the parameters its ``effects`` entry has."""
+    params = {e["name"]: e["params"] for e in doc["effects"]}
+    return doc | {"found": names, "found_effects": [{"name": n, "params": params[n]} for n in names]}
+
+
 def _diagnosis():
     """A diagnosis JSON as ``stribeck diagnose --json`` gives it, cut to what the informed
-    compensation reads: cogging and a time delay (no feed-forward) found, friction along the
-    stroke and a payload significant."""
+    compensation reads: cogging, a time delay (no feed-forward), friction along the stroke and
+    a payload found; a direction asymmetry significant but not found."""
     curve = {"F_S_A": 0.12, "F_C_A": 0.09, "omega_s_rps": 0.4, "F_v_A_per_rps": 0.002, "offset_A": 0.004}
-    return {
-        "found": ["cogging", "time_delay"],
+    doc = {
         "effects": [
             {"name": "cogging", "significant": True, "params": {"amplitude_A": 0.02, "per_rev": 8, "phase_rad": 0.5}},
             {"name": "time_delay", "significant": True, "params": {"samples": 2}},
@@ -131,15 +136,19 @@ def _diagnosis():
             },
             {"name": "payload", "significant": True, "params": {"mass_factor": 2.0, "J_prime_A_per_rps2": 8.5e-5}},
             {"name": "backlash", "significant": False, "params": {"gap_rev": 0.02}},
+            {"name": "direction_asymmetry", "significant": True, "params": {"ratio": 0.2, "direction": 1}},
         ],
         "nominal": {"refit": curve},
         "closed_loop": {"nominal_with_effects": curve},
     }
+    return _found(doc, ["cogging", "time_delay", "position_friction", "payload"])
 
 
 def test_informed_settings_from_a_diagnosis():
     inf = informed_from_diagnosis(_diagnosis())
+    # what was found, and nothing else: the asymmetry is significant but not found
     assert set(inf.effects) == {"cogging", "position_friction", "payload"} and inf.ignored == ("time_delay",)
+    assert inf.not_compensated() == {"time_delay": "a delay needs a predictor, not a feed-forward"}
     assert inf.cogging_ff == (0.02, 8.0, 0.5)
     assert inf.J_hat_A_per_rps2 == 8.5e-5 and inf.offset_A == 0.004
     w = np.concatenate([np.geomspace(0.3, 15, 50), -np.geomspace(0.3, 15, 50)])
@@ -160,9 +169,8 @@ def test_informed_feed_forward_of_a_direction_asymmetry_gives_each_direction_its
     doc = _diagnosis()
     asym = {"ratio": 0.2, "direction": -1, "F_C_plus_A": 0.085, "F_C_minus_A": 0.095}
     asym |= {"F_v_plus_A_per_rps": 0.0015, "F_v_minus_A_per_rps": 0.0025}
-    doc["found"] = ["direction_asymmetry"]
     doc["effects"] = [{"name": "direction_asymmetry", "significant": True, "params": asym}]
-    inf = informed_from_diagnosis(doc)
+    inf = informed_from_diagnosis(_found(doc, ["direction_asymmetry"]))
     assert set(inf.effects) == {"direction_asymmetry"} and inf.offset_A == 0.0
     c = inf.curve
     w = np.array([5.0, 0.2, -0.2, -5.0])

@@ -340,3 +340,32 @@ def test_the_shortest_recording_is_counted_in_samples():
     prepare(trace(int(MIN_DURATION_S * 1_000), 1_000.0))
     with pytest.raises(DataError, match=r"covers 4\.99 s \(4990 samples at 1000 Hz\): .* at least 5 s"):
         prepare(trace(4990, 1_000.0))
+
+
+def test_what_cannot_be_fitted_is_a_stated_limit_and_the_rest_goes_on():
+    from stribeck.core.diagnosis.candidates.base import batched_lstsq
+    from stribeck.core.diagnosis.limits import Limits
+
+    lim = Limits()
+    fit = np.zeros(50, bool)
+    fit[:2] = True  # two fitting samples for three columns
+    got = lim.attempt("candidate x", "left out", lambda: batched_lstsq(np.ones((1, 50, 3)), np.ones(50), fit), None)
+    assert got is None
+    assert lim.to_json() == [
+        {
+            "step": "candidate x",
+            "reason": "DataError: 2 fitting samples for 3 columns: too few to fit",
+            "consequence": "left out",
+        }
+    ]
+    with pytest.raises(KeyError):  # a bug is not a limit: it still stops the run
+        lim.attempt("candidate y", "left out", lambda: {}["k"], None)
+
+
+def test_a_refit_with_negative_levels_still_makes_a_physical_model_unit():
+    from stribeck.core.diagnosis.closedloop import nominal_unit
+    from stribeck.core.diagnosis.nominal import NominalFit
+
+    nom = NominalFit(-0.66, -0.7, 0.3, -0.001, 0.0, {}, 8e-5, 0.0)  # F_S < F_C < 0, F_v < 0
+    fr = nominal_unit(nom).friction
+    assert fr.F_S_A > fr.F_C_A > 0 and fr.F_v_A_per_rps == 0.0

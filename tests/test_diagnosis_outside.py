@@ -192,3 +192,18 @@ def test_against_the_held_refit_the_effect_there_closes_its_gap():
     s = held_scores(rec, cands, held_refit(rec, rec.u, nom.omega_s_rps))["shrink"]
     assert s["direction_asymmetry"] > 0.4  # the held curve keeps the unit spread within 5 %
     assert s["cogging"] < 0.05 and s["payload"] < 0.05
+
+
+@pytest.mark.slow
+def test_a_known_effect_beside_an_unknown_one_is_found_and_the_rest_said():
+    """An effect outside the catalogue does not hide a known one: cogging beside a drag is found,
+    and the verdict says both."""
+    from stribeck.core.diagnosis.pipeline import diagnose
+
+    rng = np.random.default_rng(5)
+    effects = (CATALOGUE["cogging"].draw(rng), QuadraticDrag.draw(rng))
+    doc = diagnose(record("gap-probe", build_standin(None, effects, seed=5), seed=5), closed_loop=False).to_json()
+    assert doc["found"] == ["cogging"] and doc["outside_catalogue"]
+    assert doc["verdict"]["text"].startswith("explained in part by cogging (")
+    assert "the rest is not in the catalogue: " in doc["verdict"]["text"]
+    assert doc["remainder"]["variable"] == "speed"

@@ -283,7 +283,7 @@ def _check_report(page) -> None:
 
 def _apply_and_compensate(page, base: str) -> None:
     """The found effect applied to the simulated rig, then compensated (nfl_informed) and tracked."""
-    page.get_by_role("button", name="Apply found effect to the simulated rig").click()
+    page.get_by_role("button", name="Apply found effects to the simulated rig").click()
     rig = until(
         lambda: (r := httpx.get(f"{base}/api/params").json()["rig"]).get("effects") and r,
         what="the found effect on the rig",

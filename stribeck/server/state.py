@@ -156,8 +156,6 @@ class LoopState:
 FIELDS = tuple(f.name for f in dataclasses.fields(LoopState))
 
 
-
-
 FRAME_LEAVES_OUT = ("cycle_rms_history_rps",)
 """what a frame's state leaves out: it changes once a cycle, and ``GET /api/state`` has it"""
 

@@ -39,9 +39,9 @@ def as_effect(f: Fitted):
         if k not in f.params or f.params[k] is None:
             continue
         v = f.params[k]
-        if isinstance(v, float) and k in cls.LIMITS:
+        if isinstance(v, int | float) and not isinstance(v, bool) and k in cls.LIMITS:
             lo, hi = cls.LIMITS[k]
-            v = float(np.clip(v, lo, hi))
+            v = int(np.clip(v, lo, hi)) if k in cls.INTEGER else float(np.clip(v, lo, hi))
         kw[k] = v
     try:
         return make_effect(f.name, **kw)
@@ -49,12 +49,25 @@ def as_effect(f: Fitted):
         return None
 
 
+def found_entries(found: list, u_gap) -> list[dict]:
+    """The found effects as every consumer reads them (the JSON's ``found_effects``): each one's
+    fitted parameters, the shrink of the common gap once it is added (``u_gap(u_hat)``), and the
+    catalogue effect it stands for (``rig_effect``, the rig patch; None where none fits)."""
+    out = []
+    for f, _, _ in found:
+        e = as_effect(f)
+        out.append({"name": f.name, "channel": f.channel, "params": f.params, "heldout_shrink": u_gap(f.u_hat),
+                    "rig_effect": None if e is None else e.params()})  # fmt: skip
+    return out
+
+
 def nominal_unit(nom: NominalFit, effects=()) -> Standin:
     """A model unit (no logger noise) with the re-identified friction curve (kept physical:
     F_S > F_C > 0, F_v >= 0), the datasheet's mechanics and ``effects``."""
+    f_c = max(nom.F_C_A, 1e-6)
     fr = Tustin(
-        F_S_A=max(nom.F_S_A, nom.F_C_A + 1e-6),
-        F_C_A=max(nom.F_C_A, 1e-6),
+        F_S_A=max(nom.F_S_A, f_c + 1e-6),
+        F_C_A=f_c,
         omega_s_rps=nom.omega_s_rps,
         F_v_A_per_rps=max(nom.F_v_A_per_rps, 0.0),
     )

@@ -18,8 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from stribeck.core.diagnosis import locate
-from stribeck.core.diagnosis.closedloop import closed_loop_check, nominal_with
+from stribeck.core.diagnosis.closedloop import closed_loop_check, found_entries, nominal_with
 from stribeck.core.diagnosis.data import METRIC_LOWPASS_HZ, Recording, metric_residual, ms, prepare
+from stribeck.core.diagnosis.limits import Limits
 from stribeck.core.diagnosis.nominal import DATASHEET, J_PRIME, gap_ms
 from stribeck.core.diagnosis.remainder import fit_remainder
 from stribeck.core.diagnosis.result import Diagnosis, Series
@@ -61,8 +62,9 @@ def refit_check(rec: Recording, base: Baseline, cands: dict, sel: Selection, flo
 
 def remainder_of(rec: Recording, sel: Selection, check: RefitCheck, u_after: np.ndarray, floor: NoiseFloor) -> dict:
     """What the found effects leave, in named physical terms, and where it lies."""
-    lugre = bool(sel.found) and sel.found[-1][0].extra.get("correction") is None  # no additive correction
-    if check.plausibility["implausible"] and not lugre:
+    # an effect without an additive correction (bristles, a contact) is not in u_corrected
+    uncorrected = any(f.extra.get("correction") is None for f in sel.fitted)
+    if check.plausibility["implausible"] and not uncorrected:
         # the free refit absorbed part of the gap, and a refit held to the tolerances pushes its
         # parameters onto their bounds: the remainder is taken against the datasheet's curve,
         # whose unit spread the library's constant, sign(omega) and omega terms carry
@@ -173,16 +175,18 @@ def diagnose(
     t0 = time.perf_counter()
     say = progress or (lambda f, s: None)
     say(0.0, "preparing")
-    rec = prepare(tr)
+    rec, limits = prepare(tr), Limits()
     say(0.05, "re-identifying the nominal model")
     base = reidentify(rec)
     say(0.15, "fitting the candidates")
-    cands = fit_candidates(rec, base.nominal, device)
+    cands = fit_candidates(rec, base.nominal, device, limits=limits)
     say(0.45, "measuring the noise floor on a null recording")
-    floor = noise_floor(rec, base, cands, device)
+    floor = noise_floor(rec, base, cands, device, limits)
+    if floor.null is not None:  # a candidate without its floor cannot be judged
+        cands = {n: f for n, f in cands.items() if n in floor.by_candidate}
     say(0.7, "ranking")
     ranking = rank(rec, base, cands, floor)
-    sel = select(rec, base, cands, ranking, floor, device)
+    sel = select(rec, base, cands, ranking, floor, device, limits)
     u_after = sel.u_after(base)
     say(0.75, "checking the refit and fitting the remainder")
     check = refit_check(rec, base, cands, sel, floor)
@@ -194,7 +198,8 @@ def diagnose(
     where_after = locate.locations(rec, metric_residual(rec, rec.u - u_after))
     effects = effect_entries(ranking, sel, check.held)
     gap = gap_summary(rec, base, u_after, floor)
-    cl, sims = _closed_loop(rec, base, sel, floor, closed_loop, say)
+    cl, sims = limits.attempt("closed loop", "no closed-loop check",
+                              lambda: _closed_loop(rec, base, sel, floor, closed_loop, say), (None, {}))  # fmt: skip
     elapsed_s = time.perf_counter() - t0
     say(1.0, "done")
     return Diagnosis(
@@ -203,6 +208,7 @@ def diagnose(
         plausibility=check.plausibility,
         second_effect_candidates=sel.second_tried,
         found=tuple(sel.names),
+        found_effects=found_entries(sel.found, lambda u: base.shrink(rec, u)),
         effects=effects,
         gap=gap,
         locations=where["top"],
@@ -213,6 +219,7 @@ def diagnose(
         recording=recording_summary(rec),
         noise_floor=floor.kind,
         closed_loop=cl,
+        limits=limits.to_json(),
         elapsed_s=elapsed_s,
         series=_series(rec, base, u_after, sims) if keep_series else None,
     )

@@ -57,7 +57,8 @@ def format_diagnosis(d: dict) -> str:
 
 
 def _verdict_lines(d: dict) -> list[str]:
-    """The verdict first: 'explained by X (N %)' or 'not in the catalogue: the remainder is ...',
+    """The verdict first ('explained by X (N %)', 'explained in part by X ...; the rest is not in
+    the catalogue: ...' or 'not in the catalogue: the remainder is ...'),
     why, and what the refit moved; empty for a document without one."""
     v = d.get("verdict")
     if not v:

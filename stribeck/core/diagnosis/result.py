@@ -69,6 +69,10 @@ class Diagnosis:
     """each second effect weighed beside the first one found"""
     found: tuple[str, ...]
     """the effects found, in the order they were found"""
+    found_effects: list[dict]
+    """... each with its fitted parameters, the gap's shrink once it is added and the catalogue
+    effect it stands for: what the verdict, the report, the panel's "Apply found effects" and
+    "Compensate" all read"""
     effects: list[dict]
     """every candidate fitted, significant ones first, by score"""
     gap: dict
@@ -89,6 +93,8 @@ class Diagnosis:
     """how the noise floor was measured: "null recording" or "time-shifted surrogates\""""
     closed_loop: dict | None
     """the closed loop re-simulated before and after, None without a protocol or when not asked"""
+    limits: list[dict]
+    """what the diagnosis could not do on this recording, why, and what it did instead"""
     elapsed_s: float
     """wall time of the diagnosis [s]"""
     series: Series | None = field(default=None, repr=False, compare=False)
@@ -117,6 +123,7 @@ class Diagnosis:
                 "second_effect_candidates": self.second_effect_candidates,
                 "top_effect": self.top_effect,
                 "found": list(self.found),
+                "found_effects": self.found_effects,
                 "effects": self.effects,
                 "gap": self.gap,
                 "locations": self.locations,
@@ -127,6 +134,7 @@ class Diagnosis:
                 "recording": self.recording,
                 "noise_floor": self.noise_floor,
                 "closed_loop": self.closed_loop,
+                "limits": self.limits,
                 "elapsed_s": self.elapsed_s,
             }
         )

@@ -21,6 +21,7 @@ import numpy as np
 
 from stribeck.core.diagnosis.candidates import CANDIDATES, Fitted
 from stribeck.core.diagnosis.data import Recording, prepare
+from stribeck.core.diagnosis.limits import Limits
 from stribeck.core.diagnosis.nominal import DATASHEET, J_PRIME, NominalFit, correlation_samples, fit_nominal, gap_ms
 from stribeck.core.trace import Trace
 
@@ -66,13 +67,17 @@ def reidentify(rec: Recording) -> Baseline:
     return Baseline(nom, u_ds, u_nom, gap_ms(rec, u_ds), gap_ms(rec, u_nom))
 
 
-def fit_candidates(rec: Recording, nom: NominalFit, device: str, only=None) -> dict[str, Fitted]:
-    """Every candidate (or those named in ``only``) that the recording's channels allow, fitted."""
+def fit_candidates(
+    rec: Recording, nom: NominalFit, device: str, only=None, limits: Limits | None = None
+) -> dict[str, Fitted]:
+    """Every candidate (or those named in ``only``) that the recording's channels allow, fitted;
+    one that cannot be fitted on it is left out, and said in ``limits``."""
+    limits = Limits() if limits is None else limits
     out = {}
     for name, fn in CANDIDATES.items():
         if only is not None and name not in only:
             continue
-        f = fn(rec, nom, device)
+        f = limits.attempt(f"candidate {name}", "left out of the diagnosis", lambda fn=fn: fn(rec, nom, device), None)
         if f is not None:
             out[name] = f
     return out
@@ -124,18 +129,21 @@ def _surrogate_floor(rec: Recording, f: Fitted, nom_u: np.ndarray) -> tuple[floa
     return gap_ms(rec, nom_u), gap_ms(rec, nom_u + corr)
 
 
-def noise_floor(rec: Recording, base: Baseline, cands: dict[str, Fitted], device: str) -> NoiseFloor:
-    """The same candidates on a null recording of the protocol; without a protocol, the u
-    candidates' corrections shifted in time."""
-    run = _nominal_run(rec, base.nominal)
+def noise_floor(rec: Recording, base: Baseline, cands: dict[str, Fitted], device: str, limits: Limits) -> NoiseFloor:
+    """The same candidates on a null recording of the protocol; without a protocol, or where the
+    protocol cannot be re-simulated, the u candidates' corrections shifted in time."""
+    run = None
+    if rec.protocol is not None:
+        run = limits.attempt("noise floor", "time-shifted surrogates instead of a null recording",
+                             lambda: _nominal_run(rec, base.nominal), None)  # fmt: skip
     if run is None:
         floors = {n: _surrogate_floor(rec, f, base.u_nominal) for n, f in cands.items() if f.channel == "u"}
         return NoiseFloor(None, None, None, floors)
     null = _null_recording(rec, run)
     nom0 = fit_nominal(null, null.fit)
     gap0 = gap_ms(null, nom0.predict(null.omega, null.domega))
-    floors = {n: (f.channel_before, f.channel_after) for n, f in fit_candidates(null, nom0, device, set(cands)).items()}
-    return NoiseFloor(run, null, gap0, floors)
+    fitted = fit_candidates(null, nom0, device, set(cands), limits)
+    return NoiseFloor(run, null, gap0, {n: (f.channel_before, f.channel_after) for n, f in fitted.items()})
 
 
 def score_candidate(f: Fitted, floor: tuple[float, float] | None, n_eff: float, shrink: float) -> dict:

@@ -1,6 +1,7 @@
-"""Step 5 of the diagnosis, forward selection: the best significant candidate that does not
-grow the common gap, else the best pair of u candidates fitted jointly; then a second effect on
-what the first one leaves, the u candidates refitted along with it (:func:`select`)."""
+"""Step 5 of the diagnosis, forward selection (:func:`select`): the significant candidate that
+closes most of the common gap, else the best pair of u candidates fitted jointly; then, one at a
+time, the next effect on what the found ones leave, the u candidates refitted jointly with the
+found effects' regressors, until none is significant or none closes more of the gap."""
 
 from __future__ import annotations
 
@@ -11,12 +12,15 @@ from itertools import combinations
 import numpy as np
 
 from stribeck.core.diagnosis.candidates import CANDIDATES, Fitted
+from stribeck.core.diagnosis.candidates.base import base_design, batched_lstsq, u_channel
+from stribeck.core.diagnosis.candidates.channel_i import joint_params
 from stribeck.core.diagnosis.data import Recording, replace_u
+from stribeck.core.diagnosis.limits import Limits
 from stribeck.core.diagnosis.nominal import gap_ms
 from stribeck.core.diagnosis.scoring import Baseline, NoiseFloor, Ranking, Scored, fit_candidates, score_candidate
 
 TIE = 0.02
-"""scores this close count as a tie (see _top)"""
+"""shrinks of the common gap this close (a fraction of it) are a tie (see _by_gain)"""
 SECOND_TOLERANCE = 0.01
 """a second effect on another channel than the first, significant there, may leave the common
 metric up to this fraction of the gap before worse than the first effect alone: its evidence
@@ -38,18 +42,25 @@ def admitted(e) -> bool:
     return e[2] >= -SECOND_TOLERANCE
 
 
+def _by_gain(scored: list, gain) -> Scored:
+    """The candidate that closes most of the common gap (``gain``); those within TIE of it are a
+    tie the common metric cannot break, and their own channels' scores do (a gear play and
+    bristles, or a lag and a delay, close about as much of u)."""
+    top = max(gain(e) for e in scored)
+    return max((e for e in scored if gain(e) >= top - TIE), key=lambda e: e[1]["score"])
+
+
 def _top(scored: list) -> list:
-    """The best significant, admitted candidate: the highest score; among those within TIE of
-    it, the one that closes most of the common gap metric (candidates on one channel that
-    explain it equally well, e.g. a string and a gear play, differ in how well they predict u)."""
+    """The first effect: of the significant, admitted candidates, the one that closes most of
+    the common gap metric, not the best on its own channel (which would rank a lag read on i
+    above a cogging that closes four times as much of u)."""
     sig = [e for e in scored if e[1]["significant"] and admitted(e)]
-    if not sig:
-        return []
-    best = sig[0][1]["score"]
-    return [max((e for e in sig if e[1]["score"] >= best - TIE), key=lambda e: e[2])]
+    return [_by_gain(sig, lambda e: e[2])] if sig else []
 
 
-def _pair(rec: Recording, base: Baseline, ranking: Ranking, floor: NoiseFloor, device: str, lead: int = 3) -> list:
+def _pair(
+    rec: Recording, base: Baseline, ranking: Ranking, floor: NoiseFloor, device: str, limits: Limits, lead: int = 3
+) -> list:
     """Joint fits of pairs among the ``lead`` best u-channel candidates (significant or not):
     each member refitted with the other's regressors; a pair counts when both members are
     significant given the other. Returns the best such pair's (fitted, score, shrink) or []."""
@@ -58,10 +69,17 @@ def _pair(rec: Recording, base: Baseline, ranking: Ranking, floor: NoiseFloor, d
     for a, b in combinations(us, 2):
         out = []
         for this, other in ((a, b), (b, a)):
-            g = CANDIDATES[this.name](replace_u(rec, rec.u, known=other.extra["columns"]), base.nominal, device)
+            rec2 = replace_u(rec, rec.u, known=other.extra["columns"])
+            fit = CANDIDATES[this.name]
+            step = f"candidate {this.name} beside {other.name}"
+            g = limits.attempt(
+                step, "the pair is not tried", lambda fit=fit, r=rec2: fit(r, base.nominal, device), None
+            )
+            if g is None:
+                break
             sh = base.shrink(rec, g.u_hat)
             out.append((g, score_candidate(g, floor.by_candidate.get(this.name), ranking.n_eff, sh), sh))
-        if all(sc["significant"] for _, sc, _ in out):
+        if len(out) == 2 and all(sc["significant"] for _, sc, _ in out):
             joint = min(gap_ms(rec, g.u_hat) for g, _, _ in out)
             if joint < best_ms:
                 best, best_ms = sorted(out, key=lambda e: e[1]["score"], reverse=True), joint
@@ -76,37 +94,82 @@ def _drift_beside(f: Fitted, floors_closed: float | None) -> bool:
 
 
 @dataclass(frozen=True, slots=True)
-class _Second:
-    """What a second effect is weighed on: the recording with the first effect known."""
+class _Beside:
+    """What the next effect is weighed on: the recording with the effects found so far known."""
 
-    first: Fitted
     refitted: dict[str, Fitted]
-    """the u candidates refitted along with the first effect"""
-    joint: bool
-    """the first effect's regressors join the refits (else its correction is taken as known)"""
+    """the u candidates refitted along with the found effects' u regressors"""
+    known: np.ndarray | None
+    """those regressors (N x q)"""
     shift: np.ndarray
-    """the first effect's correction of the nominal prediction [A]"""
+    """the found effects' corrections that are not refitted jointly (another channel's, or the
+    bristles', which replace the base columns) [A]"""
+    u_after: np.ndarray
+    """the prediction of u with every effect found so far [A]"""
+    found_i: list[Fitted]
+    """the found amplifier effects (lag, delay), in order"""
 
 
-def _second_data(rec: Recording, base: Baseline, cands: dict[str, Fitted], f1: Fitted, device: str) -> _Second:
-    if f1.channel == "u" and f1.name != "dynamic_friction":
-        rec2, joint = replace_u(rec, rec.u, known=f1.extra["columns"]), True
-    else:  # the first effect's correction taken as known
-        rec2, joint = replace_u(rec, rec.u - (f1.u_hat - base.u_nominal)), False
-    u_names = {n for n, f in cands.items() if f.channel == "u" and n != f1.name}
-    return _Second(f1, fit_candidates(rec2, base.nominal, device, only=u_names), joint, f1.u_hat - base.u_nominal)
+def _joint(f: Fitted) -> bool:
+    """A found effect whose u regressors join the next refits (else its correction is taken as known)."""
+    return f.channel == "u" and f.name != "dynamic_friction" and f.extra.get("columns") is not None
 
 
-def _beside(rec: Recording, base: Baseline, s: _Second, e: Scored, floor: NoiseFloor, n_eff: float) -> Scored:
-    """A candidate with the first effect: a u candidate refitted with it, another channel's as
-    it is (its own channel is untouched by the first effect), its u prediction corrected."""
+def _correction(f: Fitted, u_before: np.ndarray, found_i: list[Fitted]) -> np.ndarray:
+    """What a found effect that is not refitted jointly adds to the prediction of u [A]: an
+    amplifier's u - A(u) (a lag or delay between command and current; beside another one found,
+    the joint lag-and-delay model's, less what the found one adds), else what it changed of the
+    prediction (``u_before``, the prediction without it)."""
+    if f.channel != "i" or f.extra.get("correction") is None:
+        return f.u_hat - u_before
+    if not found_i:
+        return f.extra["correction"]
+    return f.extra["joint_correction"] - sum(_correction(g, u_before, found_i[:k]) for k, g in enumerate(found_i))
+
+
+def _beside_data(
+    rec: Recording, base: Baseline, cands: dict[str, Fitted], found: list[Scored], device: str, limits: Limits
+) -> _Beside:
+    shift, u_prev, found_i = np.zeros(rec.n), base.u_nominal, []
+    for f, _, _ in found:
+        if not _joint(f):
+            shift = shift + _correction(f, u_prev, found_i)
+        found_i += [f] if f.channel == "i" else []
+        u_prev = f.u_hat
+    cols = [f.extra["columns"] for f, _, _ in found if _joint(f)]
+    known = np.column_stack(cols) if cols else None
+    rec2 = replace_u(rec, rec.u - shift, known=known)
+    names = {f.name for f, _, _ in found}
+    u_names = {n for n, f in cands.items() if f.channel == "u" and n not in names}
+    refitted = fit_candidates(rec2, base.nominal, device, u_names, limits)
+    return _Beside(refitted, known, shift, found[-1][0].u_hat, found_i)
+
+
+def _refit_known(rec: Recording, base: Baseline, s: _Beside, u: np.ndarray, device: str) -> np.ndarray:
+    """The prediction of ``u`` [A] by the nominal columns and the found effects' regressors,
+    refitted on it (what an amplifier's correction leaves for them to carry)."""
+    r2 = replace_u(rec, u, known=s.known)
+    ch = u_channel(r2)
+    pred = batched_lstsq(base_design(r2, base.nominal)[None], ch.y, rec.fit & ch.sel, device)[1][0]
+    return u - (ch.y - pred)
+
+
+def _beside(
+    rec: Recording, base: Baseline, s: _Beside, e: Scored, floor: NoiseFloor, n_eff: float, device: str
+) -> Scored:
+    """A candidate with the found effects: a u candidate refitted with them, another channel's as
+    it is (its own channel is untouched by them), its correction added to the prediction of u."""
     f, sc, _ = e
     g = s.refitted.get(f.name)
     if g is not None:
-        f2u = g.u_hat if s.joint else g.u_hat + s.shift
+        f2u = g.u_hat + s.shift
         sh2 = 1.0 - gap_ms(rec, f2u) / base.gap_nominal
         return (replace(g, u_hat=f2u), score_candidate(g, floor.by_candidate.get(f.name), n_eff, sh2), sh2)
-    f2u = f.u_hat + s.shift
+    if f.channel == "i" and f.extra.get("correction") is not None:
+        c = _correction(f, s.u_after, s.found_i)  # the found effects refitted on what the amplifier passes
+        f2u = _refit_known(rec, base, s, rec.u - s.shift - c, device) + s.shift + c
+    else:
+        f2u = s.u_after + (f.u_hat - base.u_nominal)
     sh2 = 1.0 - gap_ms(rec, f2u) / base.gap_nominal
     return (replace(f, u_hat=f2u), sc, sh2)
 
@@ -125,33 +188,40 @@ def _weighed(name: str, cand: Scored, gain: float) -> tuple[Scored, dict]:
     return cand, entry
 
 
-def _second_effect(
+def _next_effect(
     rec: Recording,
     base: Baseline,
     cands: dict[str, Fitted],
     ranking: Ranking,
     floor: NoiseFloor,
-    f1: Fitted,
+    found: list[Scored],
     device: str,
+    limits: Limits,
 ) -> tuple[Scored | None, list[dict]]:
-    """The best second effect beside the one found, ``f1`` (or None), and every one weighed."""
-    s = _second_data(rec, base, cands, f1, device)
-    ms1 = gap_ms(rec, f1.u_hat)
-    best2, tried = None, []
+    """The next effect beside those found (or None): of the significant ones that do not open
+    the gap again, the one that closes most of what is left; and every one weighed."""
+    s = _beside_data(rec, base, cands, found, device, limits)
+    ms_now = gap_ms(rec, s.u_after)
+    names = {f.name for f, _, _ in found}
+    channels = {f.channel for f, _, _ in found}
+    tol = SECOND_TOLERANCE * base.gap_nominal
+    eligible, tried = [], []
     for e in ranking.scored:
         f, sc, _ = e
-        if f.name == s.first.name or (not sc["significant"] and f.name not in s.refitted):
+        if f.name in names or (not sc["significant"] and f.name not in s.refitted):
             continue
-        cand = _beside(rec, base, s, e, floor, ranking.n_eff)
-        gain = ms1 - gap_ms(rec, cand[0].u_hat)
-        # on the first one's channel a second effect must close more; elsewhere it must not
-        # open the gap again (see SECOND_TOLERANCE)
-        slack = 0.0 if f.channel == s.first.channel else SECOND_TOLERANCE * base.gap_nominal
+        cand = _beside(rec, base, s, e, floor, ranking.n_eff, device)
+        gain = ms_now - gap_ms(rec, cand[0].u_hat)
+        # on a found one's channel a next effect must close more; elsewhere it must not open
+        # the gap again (see SECOND_TOLERANCE)
+        slack = 0.0 if f.channel in channels else tol
         cand, entry = _weighed(f.name, cand, gain)
-        tried.append(entry)
-        if cand[1]["significant"] and gain > -slack and (best2 is None or cand[1]["score"] > best2[1]["score"]):
-            best2 = cand
-    return best2, tried
+        tried.append({**entry, "step": len(found) + 1})
+        if cand[1]["significant"] and gain > -slack:
+            eligible.append(cand)
+    if not eligible:
+        return None, tried
+    return _by_gain(eligible, lambda e: 1.0 - gap_ms(rec, e[0].u_hat) / base.gap_nominal), tried
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,15 +246,35 @@ class Selection:
 
 
 def select(
-    rec: Recording, base: Baseline, cands: dict[str, Fitted], ranking: Ranking, floor: NoiseFloor, device: str
+    rec: Recording,
+    base: Baseline,
+    cands: dict[str, Fitted],
+    ranking: Ranking,
+    floor: NoiseFloor,
+    device: str,
+    limits: Limits,
 ) -> Selection:
-    """The first effect (or a pair), then a second one beside a single first effect."""
+    """The first effect (or a pair), then forward selection: the next effect beside those found,
+    refitted jointly with them, until none is significant or none closes more of the gap."""
     found = _top(ranking.scored)
     if not found:  # two effects may each hide the other: try the leading u candidates in pairs
-        found = _pair(rec, base, ranking, floor, device)
+        found = _pair(rec, base, ranking, floor, device, limits)
         if found and gap_ms(rec, found[-1][0].u_hat) > (1.0 + SECOND_TOLERANCE) * base.gap_nominal:
             found = []  # a pair that grows the common gap is not admitted either
-    if len(found) != 1:
-        return Selection(found)
-    best2, tried = _second_effect(rec, base, cands, ranking, floor, found[0][0], device)
-    return Selection([*found, best2] if best2 is not None else found, tried)
+    tried: list[dict] = []
+    while found and len(found) < len(cands):
+        nxt, weighed = _next_effect(rec, base, cands, ranking, floor, found, device, limits)
+        tried += weighed
+        if nxt is None:
+            break
+        found.append(nxt)
+    return Selection(_amplifier_pair(found), tried)
+
+
+def _amplifier_pair(found: list[Scored]) -> list[Scored]:
+    """A lag and a delay found together carry the joint amplifier model's parameters."""
+    names = [f.name for f, _, _ in found]
+    if not {"current_lag", "time_delay"} <= set(names):
+        return found
+    joint = joint_params(found[names.index("current_lag")][0])
+    return [(replace(f, params=joint[f.name]), sc, sh) if f.name in joint else (f, sc, sh) for f, sc, sh in found]

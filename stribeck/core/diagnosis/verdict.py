@@ -199,10 +199,11 @@ def verdict(
             f"against the refit held to the tolerances the best candidate, {best_held[0]}, closes"
             f" {best_held[1]:.0%} of its gap"
         )
-    if outside:
+    if outside and found:  # a known effect beside an unknown one: both said
+        text = f"explained in part by {' + '.join(found)} ({share:.0%}); the rest is not in the catalogue: "
+        text += describe(rem)
+    elif outside:
         text = f"not in the catalogue: the remainder is {describe(rem)}"
-        if found:
-            text += f" (the found {', '.join(found)} explain {share:.0%})"
     elif found:
         text = f"explained by {' + '.join(found)} ({share:.0%})"
     else:

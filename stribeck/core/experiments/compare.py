@@ -258,8 +258,8 @@ def compare(
 
 def targets(doc: dict) -> dict:
     """The targets as measured in this run, against the paper's NFL on the same rig and task: the
-best following compensation 30 % below it, the NFL-based ones stable, the adaptive NFL
-recovering from a payload step."""
+    best following compensation 30 % below it, the NFL-based ones stable, the adaptive NFL
+    recovering from a payload step."""
     rows = {r["controller"]: r for r in doc["rows"]}
     out = {}
     ref = rows.get("nfl-paper")

@@ -5,8 +5,8 @@ with what the gap diagnosis of a recording of the rig found and fitted.
   the diagnosis re-identified from the recording (with the found effects taken out of it,
   ``closed_loop.nominal_with_effects``), sampled at the identification's 136 speeds;
 - **J_hat** from a found ``payload`` (the fitted J');
-- **feed-forward** [A] for what the diagnosis found (``found``, and every other effect it
-  calls significant and does not reject) and fitted: the cogging ripple A sin(2 pi n theta +
+- **feed-forward** [A] for what the diagnosis found (``found_effects``, with the parameters
+  they were found with, and nothing else): the cogging ripple A sin(2 pi n theta +
   phase) at the measured motor angle (``LoopConfig.cogging_ff``, added to F_hat in the compiled
   loops); along the reference (omega_d, theta_d, x_d = theta_d * travel), the direction offset
   (the fitted levels of each direction against the symmetric curve the network learns; the
@@ -19,7 +19,7 @@ J_hat (d omega_d/dt + kv e + kp e_theta) + F_hat + u_ff exactly, before the clam
 cannot go that way: along the reference's angle it lands out of phase (on ``lab-rig`` the NFL's
 position error is 0.03-0.04 rev RMS, a third of a period at 8 ripples/rev). Found effects
 without a feed-forward here (delay, lag, sensing, string, backlash, drift, bristles) are listed
-in ``ignored``.
+in ``ignored``, and :meth:`Informed.not_compensated` says why (``NOT_FED_FORWARD``).
 """
 
 from __future__ import annotations
@@ -35,6 +35,16 @@ from stribeck.core.reference import Table
 
 FEED_FORWARD = ("cogging", "direction_asymmetry", "position_friction", "payload")
 """the found effects this compensation feeds forward (payload: as J_hat)"""
+NOT_FED_FORWARD = {
+    "dynamic_friction": "the bristles' state is not measured; the network carries the static curve",
+    "string_compliance": "a resonance needs a notch or an observer, not a feed-forward",
+    "backlash": "a play needs the carriage's position to invert it",
+    "current_lag": "the amplifier's own loop; the speed loop's gains carry it",
+    "velocity_sensing": "it is in the measurement, not in the drive",
+    "time_delay": "a delay needs a predictor, not a feed-forward",
+    "thermal_drift": "a drifting curve is nfl_adaptive's work",
+}
+"""why each other found effect is not compensated, as the panel and the compensation say it"""
 
 
 @dataclass(frozen=True)
@@ -151,6 +161,10 @@ class Informed:
             raise ParameterError("a feed-forward's fitted parameters must be finite")
         return inf
 
+    def not_compensated(self) -> dict[str, str]:
+        """Each found effect without a feed-forward, and why."""
+        return {n: NOT_FED_FORWARD.get(n, "no feed-forward for it") for n in self.ignored}
+
     def to_json(self) -> dict:
         from stribeck.core.network.model import weights_to_json
 
@@ -188,10 +202,10 @@ def informed_from_diagnosis(doc: dict) -> Informed:
     )
     w = np.concatenate([speeds(), -speeds()])
     weights = train(TrainingData(w, curve.force_A(w)), baselines=False).lm.weights
-    params = {e["name"]: e["params"] for e in doc.get("effects", [])}
-    significant = [e["name"] for e in doc.get("effects", []) if e.get("significant") and not e.get("rejected")]
-    named = found + [n for n in significant if n not in found]
-    fed = {n: params[n] for n in named if n in FEED_FORWARD and n in params}
+    # the found effects with the parameters they were found with, and nothing else
+    params = {e["name"]: e["params"] for e in doc.get("found_effects") or []}
+    named = [n for n in found if n in params]
+    fed = {n: params[n] for n in named if n in FEED_FORWARD}
     J_hat = NOMINAL_RIG.J_prime_A_per_rps2
     if "payload" in fed:
         J_hat = float(fed["payload"]["J_prime_A_per_rps2"])

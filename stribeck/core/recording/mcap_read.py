@@ -43,7 +43,6 @@ READ_ERRORS = (
 (found by tests/fuzz_readers.py)"""
 
 
-
 class JsonDecoderFactory(DecoderFactory):
     """mcap's reader has no JSON decoder of its own."""
 

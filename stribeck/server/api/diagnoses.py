@@ -107,7 +107,12 @@ async def compensate(ctx: Ctx, job_id: int) -> dict:
         if exc.status_code != 409:
             raise
         raise HTTPException(409, f"nfl_informed has the compensation; not tracking: {exc.detail}") from None
-    return {"informed": informed.to_json(), "set": applied, "track": tracked}
+    return {
+        "informed": informed.to_json(),
+        "not_compensated": informed.not_compensated(),
+        "set": applied,
+        "track": tracked,
+    }
 
 
 @router.delete(

@@ -1,7 +1,7 @@
 """The Diagnose tab: pick or upload a recording, run the gap diagnosis as a job of the
 server's diagnosis service (the same jobs as ``/api/diagnoses``), and see its ranking, the
 shares of the gap, the closed-loop check and the report's figures. The sync thread draws the
-job's state; "Apply found effect" is the documented PATCH of the rig."""
+job's state; "Apply found effects" is the documented PATCH of the rig."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ class DiagnoseTab:
         self.bar = gui.add_progress_bar(0.0)
         self.status = gui.add_markdown("diagnosis: not run")
         self.summary = Html(gui, "")
-        self.apply = gui.add_button("Apply found effect to the simulated rig", disabled=True)
+        self.apply = gui.add_button("Apply found effects to the simulated rig", disabled=True)
         self.apply.on_click(self._on_apply)
         self.compensate = gui.add_button(
             "Compensate in the controller (nfl_informed) and track",
@@ -141,7 +141,10 @@ class DiagnoseTab:
             return
         if self.ctx.send(e.client, track) is not None:
             fed = ", ".join(inf.effects) or "nothing found to feed forward"
-            self.ctx.notify(e.client, "Diagnose", f"tracking with nfl_informed (feed-forward: {fed})", error=False)
+            left = "".join(f"; {n} not compensated: {why}" for n, why in inf.not_compensated().items())
+            self.ctx.notify(
+                e.client, "Diagnose", f"tracking with nfl_informed (feed-forward: {fed}{left})", error=False
+            )
 
     # --- the sync thread --------------------------------------------------------------------
     def sync(self, st: dict) -> None:

@@ -3,44 +3,37 @@ drawn as the panel's HTML and markdown, and the found effects "Apply" sets on th
 
 from __future__ import annotations
 
-import dataclasses
 import html
 import math
 
-import numpy as np
-
-from stribeck.core.errors import StribeckError
-from stribeck.core.standin import CATALOGUE, make_effect
+from stribeck.core.experiments.informed import FEED_FORWARD, NOT_FED_FORWARD
 from stribeck.web.text import md, num, table_html
 
 
 def found_effects(doc: dict | None) -> dict[str, dict]:
-    """The found effects in the catalogue's parameter names: the closed-loop check's when
-    it has them, else the fitted parameters the effect has (clipped to its limits)."""
-    if not doc or not doc.get("found"):
-        return {}
-    cl = (doc.get("closed_loop") or {}).get("effects") or {}
-    if cl:
-        return {n: dict(p) for n, p in cl.items()}
-    out = {}
-    fitted = {x["name"]: x.get("params") or {} for x in doc.get("effects", [])}
-    for name in doc["found"]:
-        cls = CATALOGUE.get(name)
-        if cls is None:
-            continue
-        names = {f.name for f in dataclasses.fields(cls)}
-        kw = {}
-        for k, v in fitted.get(name, {}).items():
-            if k not in names or v is None:
-                continue
-            if isinstance(v, float) and k in cls.LIMITS:
-                v = float(np.clip(v, *cls.LIMITS[k]))
-            kw[k] = v
-        try:
-            out[name] = make_effect(name, **kw).params()
-        except (StribeckError, TypeError, ValueError):
-            continue
-    return out
+    """The found effects as one rig patch: each one's catalogue effect from the diagnosis's
+    ``found_effects`` (an effect no catalogue effect stands for is left out, and says so there)."""
+    return {e["name"]: dict(e["rig_effect"]) for e in (doc or {}).get("found_effects") or [] if e.get("rig_effect")}
+
+
+def found_html(doc: dict) -> str:
+    """The found effects, in the order found: their fitted parameters, what each closes once
+    added, and what "Apply" and "Compensate" do with each."""
+    rows = [
+        (
+            e["name"],
+            ", ".join(f"{k}={num(v) if isinstance(v, float) else v}" for k, v in (e.get("params") or {}).items()),
+            num(e.get("heldout_shrink"), floor=-10.0),
+            "applied" if e.get("rig_effect") else "no rig effect fits",
+            "fed forward" if e["name"] in FEED_FORWARD else "not compensated: " + NOT_FED_FORWARD.get(e["name"], "-"),
+        )
+        for e in doc.get("found_effects") or []
+    ]
+    if not rows:
+        return ""
+    return "<p><b>Found effects</b> (shrink: of the held-out gap, once this one is added)</p>" + table_html(
+        ("effect", "fitted", "shrink", "Apply", "Compensate"), rows, numeric=(2,)
+    )
 
 
 def summary_html(doc: dict) -> str:
@@ -71,7 +64,8 @@ def summary_html(doc: dict) -> str:
     )
     if (doc.get("verdict") or {}).get("text"):  # the verdict first
         head = html.escape(doc["verdict"]["text"]) + "<br>" + head
-    return f"<p><b>{head}</b></p>" + table_html(("gap: " + g.get("metric", ""), "value"), rows, numeric=(1,)) + note
+    gap = table_html(("gap: " + g.get("metric", ""), "value"), rows, numeric=(1,))
+    return f"<p><b>{head}</b></p>" + found_html(doc) + gap + note
 
 
 def ranking_html(doc: dict) -> str:

@@ -12,6 +12,7 @@ by batched least squares in torch (CPU here; ``device`` takes a GPU).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,9 +22,12 @@ from numba import njit
 from stribeck.core.diagnosis import data
 from stribeck.core.diagnosis.data import Recording, ms
 from stribeck.core.diagnosis.nominal import J_PRIME, NominalFit, friction_columns
+from stribeck.core.errors import DataError
 from stribeck.core.params import NOMINAL_RIG
 
 J_MOTOR = NOMINAL_RIG.J_rotor_kgm2 * 2 * math.pi / NOMINAL_RIG.k_t_Nm_per_A
+CHUNK_BYTES = 16e6
+"""the designs scanned at once [bytes]"""
 J_CARRIAGE = NOMINAL_RIG.J_carriage_kgm2 * 2 * math.pi / NOMINAL_RIG.k_t_Nm_per_A
 
 
@@ -52,9 +56,27 @@ class Fitted:
     extra: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Designs:
+    """A grid of B designs (N x q each) made one at a time by ``make(b)``: indexing and slicing
+    as an array's, without ever holding the whole B x N x q."""
+
+    count: int
+    make: Callable[[int], np.ndarray]
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, b):
+        if isinstance(b, slice):
+            return np.stack([self.make(i) for i in range(*b.indices(self.count))])
+        return self.make(b)
+
+
 def batched_lstsq(X: np.ndarray, y: np.ndarray, fit: np.ndarray, device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
     """Least squares for a batch of designs X (B x N x p) against y (N), fitted on the rows
     ``fit``: returns (coefficients B x p, predictions B x N)."""
+    _enough_rows(fit, X.shape[2])
     Xt = torch.as_tensor(X, dtype=torch.float64, device=device)
     yt = torch.as_tensor(y, dtype=torch.float64, device=device)
     f = torch.as_tensor(fit, device=device)
@@ -66,6 +88,12 @@ def batched_lstsq(X: np.ndarray, y: np.ndarray, fit: np.ndarray, device: str = "
     coef = sol.squeeze(-1) / scale.squeeze(1)
     pred = torch.einsum("bnp,bp->bn", Xt, coef)
     return coef.cpu().numpy(), pred.cpu().numpy()
+
+
+def _enough_rows(fit: np.ndarray, columns: int) -> None:
+    """A least-squares fit needs more fitting samples than columns."""
+    if int(np.count_nonzero(fit)) <= columns:
+        raise DataError(f"{int(np.count_nonzero(fit))} fitting samples for {columns} columns: too few to fit")
 
 
 def heldout_ms(r: np.ndarray, sel: np.ndarray) -> float:
@@ -87,13 +115,14 @@ def scan(X: np.ndarray, ch: Channel, rec: Recording, device: str) -> tuple[int, 
 
 
 def scan_extra(
-    B0: np.ndarray, E: np.ndarray, ch: Channel, rec: Recording, device: str
+    B0: np.ndarray, E: np.ndarray | Designs, ch: Channel, rec: Recording, device: str
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """``scan`` over the designs [B0, E[b]] (B0: N x p0 columns shared by all, E: B x N x q),
     solved without building them: the extra columns' coefficients from what the base columns
     leave of y and of each E[b] on the fitting rows (Frisch-Waugh-Lovell), the base's from the
     rest; the same least-squares fits as ``scan`` on the joined designs, in a fraction of the
     memory traffic. Returns (index, coefficients [base, extra], prediction, base-only prediction)."""
+    _enough_rows(rec.fit & ch.sel, B0.shape[1] + E[0].shape[1])
     f = torch.as_tensor(rec.fit & ch.sel, device=device)
     A0 = torch.as_tensor(B0, dtype=torch.float64, device=device)
     y = torch.as_tensor(ch.y, dtype=torch.float64, device=device)[f]
@@ -102,23 +131,33 @@ def scan_extra(
     cut = (S[0] if len(S) else 0.0) * torch.finfo(torch.float64).eps * max(U.shape)  # gelsd's
     keep = S.gt(cut)
     U, S, Vh = U[:, keep], S[keep], Vh[keep]
-    Ef = torch.as_tensor(E, dtype=torch.float64, device=device)[:, f, :]
+    ry = y - U @ (U.T @ y)
+    step = max(1, int(CHUNK_BYTES // max(E[0].nbytes, 1)))
+    # a chunk of designs at a time: small temporaries come back from the heap, big ones are
+    # mapped and faulted in afresh each time
+    fits = [_extra_fit(U, torch.as_tensor(E[lo : lo + step], dtype=torch.float64, device=device)[:, f, :], ry)
+            for lo in range(0, len(E), step)]  # fmt: skip
+    rss, ce = torch.cat([r for r, _ in fits]), torch.cat([c for _, c in fits])
+    k = int(torch.argmin(rss))
+    Ek = torch.as_tensor(E[k], dtype=torch.float64, device=device)
+    base_of = lambda r: (Vh.T @ ((U.T @ r) / S)) / s0  # noqa: E731  the base's coefficients for rows r
+    c0 = base_of(y - Ek[f] @ ce[k])
+    coef = torch.cat([c0, ce[k]])
+    pred = A0 @ c0 + Ek @ ce[k]
+    base_pred = A0 @ base_of(y)
+    return k, coef.cpu().numpy(), pred.cpu().numpy(), base_pred.cpu().numpy()
+
+
+def _extra_fit(U: torch.Tensor, Ef: torch.Tensor, ry: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The residual sum of squares of y's rest ``ry`` on each design's rest (Ef: b x n x q, the
+    fitting rows) and the extra columns' coefficients, in the designs' own units."""
     se = Ef.abs().amax(dim=1, keepdim=True).clamp_min(1e-30)
     Ef = Ef / se
-    ry = y - U @ (U.T @ y)
     rE = Ef - torch.einsum("nr,brq->bnq", U, torch.einsum("nr,bnq->brq", U, Ef))
     G = rE.transpose(1, 2) @ rE
     b = torch.einsum("bnq,n->bq", rE, ry)
     ce = (torch.linalg.pinv(G, hermitian=True) @ b.unsqueeze(-1)).squeeze(-1)
-    rss = ry @ ry - (b * ce).sum(dim=1)
-    k = int(torch.argmin(rss))
-    base_of = lambda r: (Vh.T @ ((U.T @ r) / S)) / s0  # noqa: E731  the base's coefficients for rows r
-    c0 = base_of(y - Ef[k] @ ce[k])
-    coef = torch.cat([c0, ce[k] / se[k, 0]])
-    Ek = torch.as_tensor(E[k], dtype=torch.float64, device=device)
-    pred = A0 @ c0 + Ek @ coef[len(c0) :]
-    base_pred = A0 @ base_of(y)
-    return k, coef.cpu().numpy(), pred.cpu().numpy(), base_pred.cpu().numpy()
+    return ry @ ry - (b * ce).sum(dim=1), ce / se[:, 0]
 
 
 def u_channel(rec: Recording) -> Channel:

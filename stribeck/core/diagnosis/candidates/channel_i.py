@@ -65,7 +65,9 @@ def _i_candidate(name, rec, nom, grid, model, param_of, i_of_u, device="cpu"):
     if not needed:
         after = before
     i_g = i_of_u(g)
-    extra = {"T_s": g, "correction": rec.u - i_g, "joint_tau_s": tau_j, "joint_delay_s": T_j}
+    joint = _shift(lowpass(rec.u, 1 - math.exp(-rec.dt_s / tau_j)) if tau_j > 0 else rec.u, T_j, rec.dt_s)
+    extra = {"T_s": g, "correction": rec.u - i_g, "joint_tau_s": tau_j, "joint_delay_s": T_j,
+             "joint_correction": rec.u - joint}  # fmt: skip
     return Fitted(name, "i", param_of(g), 1, before, after, _u_hat_amplifier(rec, nom, i_g, device), extra)
 
 
@@ -101,6 +103,20 @@ LAG_MIN_S = 5e-4
 gain, i.e. a delay: lags are scanned from here, delays up to 1.5 ms."""
 
 
+def _lag_params(tau_s: float) -> dict:
+    return {"tau_ms": tau_s * 1e3}
+
+
+def _delay_params(T_s: float) -> dict:
+    return {"samples": round(T_s / NOMINAL_RIG.dt_s), "delay_ms": T_s * 1e3}
+
+
+def joint_params(f: Fitted) -> dict[str, dict]:
+    """The parameters of a lag and a delay found together: the joint model's, as each alone
+    takes some of the other's phase."""
+    return {"current_lag": _lag_params(f.extra["joint_tau_s"]), "time_delay": _delay_params(f.extra["joint_delay_s"])}
+
+
 def cand_current_lag(rec, nom, device="cpu"):
     taus = np.geomspace(LAG_MIN_S, 1e-2, 50)
     return _i_candidate(
@@ -109,7 +125,7 @@ def cand_current_lag(rec, nom, device="cpu"):
         nom,
         taus,
         lambda f, tau: 1.0 / (1.0 + 2j * np.pi * f * tau),
-        lambda T: {"tau_ms": T * 1e3},
+        _lag_params,
         lambda T: lowpass(rec.u, 1 - math.exp(-rec.dt_s / T)),
         device,
     )
@@ -123,7 +139,7 @@ def cand_time_delay(rec, nom, device="cpu"):
         nom,
         Ts,
         lambda f, T: np.exp(-2j * np.pi * f * T),
-        lambda T: {"samples": round(T / NOMINAL_RIG.dt_s), "delay_ms": T * 1e3},
+        _delay_params,
         lambda T: _shift(rec.u, T, rec.dt_s),
         device,
     )

@@ -11,6 +11,7 @@ from numba import njit
 from stribeck.core.diagnosis.candidates.base import (
     J_CARRIAGE,
     Channel,
+    Designs,
     Fitted,
     base_design,
     batched_lstsq,
@@ -33,8 +34,8 @@ def _u_fitted(name, rec, nom, extra_cols, params_of, n_params, device, base=None
     k, coef, pred, base_pred = scan_extra(B0, extra_cols, ch, rec, device)
     held = ~rec.fit & ch.sel
     u_hat = rec.u - (ch.y - pred)
-    q = extra_cols.shape[2]
-    correction = extra_cols[k] @ coef[-q:] if name != "dynamic_friction" else None
+    columns = extra_cols[k]
+    correction = columns @ coef[-columns.shape[1] :] if name != "dynamic_friction" else None
     return Fitted(
         name,
         "u",
@@ -43,7 +44,7 @@ def _u_fitted(name, rec, nom, extra_cols, params_of, n_params, device, base=None
         u_ms(rec, ch.y - base_pred, held),
         u_ms(rec, ch.y - pred, held),
         u_hat,
-        {"grid_index": k, "correction": correction, "columns": extra_cols[k]},
+        {"grid_index": k, "correction": correction, "columns": columns},
     )
 
 
@@ -125,20 +126,20 @@ def cand_position_friction(rec, nom, device="cpu"):
     return _u_fitted("position_friction", rec, nom, _stroke_designs(x, lev, fine), params, 4, device)
 
 
-def _stroke_designs(x: np.ndarray, lev: np.ndarray, grid: list) -> np.ndarray:
-    """The extra columns of each grid point, B x N x 2: level times sin and cos of 2 pi x /
-    wavelength, or level times a raised-cosine bump and a zero column (x [m], lev [A]); written
-    in place rather than stacked from a list, which copied every design once more."""
-    E = np.zeros((len(grid), len(x), 2))
-    for b, p in enumerate(grid):
+def _stroke_designs(x: np.ndarray, lev: np.ndarray, grid: list) -> Designs:
+    """The extra columns of each grid point (N x 2): level times sin and cos of 2 pi x /
+    wavelength, or level times a raised-cosine bump and a zero column (x [m], lev [A])."""
+
+    def make(b: int) -> np.ndarray:
+        p = grid[b]
         if p[0] == "sine":
             a = 2 * np.pi * x / p[1]
-            np.multiply(lev, np.sin(a), out=E[b, :, 0])
-            np.multiply(lev, np.cos(a), out=E[b, :, 1])
-            continue
+            return np.column_stack([lev * np.sin(a), lev * np.cos(a)])
         d = x - p[1]
-        np.multiply(lev, np.where(np.abs(d) < p[2] / 2, 0.5 * (1 + np.cos(2 * np.pi * d / p[2])), 0.0), out=E[b, :, 0])
-    return E
+        bump = np.where(np.abs(d) < p[2] / 2, 0.5 * (1 + np.cos(2 * np.pi * d / p[2])), 0.0)
+        return np.column_stack([lev * bump, np.zeros_like(x)])
+
+    return Designs(len(grid), make)
 
 
 def cand_cogging(rec, nom, device="cpu"):
@@ -148,10 +149,13 @@ def cand_cogging(rec, nom, device="cpu"):
     if rec.theta is None:
         return None
     ns = np.arange(1, 41)
-    ph = 2 * np.pi * ns[:, None] * rec.theta[None, :]
-    p = ns[:, None] * rec.omega[None, :] * rec.dt_s
-    s, c = np.sin(ph), np.cos(ph)
-    extra = np.stack([s, c, s * p, c * p, s * p * p, c * p * p], axis=2)
+
+    def make(k: int) -> np.ndarray:
+        ph, p = 2 * np.pi * ns[k] * rec.theta, ns[k] * rec.omega * rec.dt_s
+        s, c = np.sin(ph), np.cos(ph)
+        return np.column_stack([s, c, s * p, c * p, s * p * p, c * p * p])
+
+    extra = Designs(len(ns), make)
 
     def params(k, coef):
         a, b = coef[-6], coef[-5]  # u ~ a sin + b cos = A sin(2 pi n theta + phase), at low speed
@@ -199,7 +203,7 @@ def cand_dynamic_friction(rec, nom, device="cpu"):
     fs, fc, ws = max(nom.F_S_A, 1e-4), max(nom.F_C_A, 1e-4), nom.omega_s_rps
     lug = np.stack([_lugre_along(rec.omega, rec.dt_s, s, fs, fc, ws) for s in sigmas])
     # the bristle force replaces the static Coulomb + Stribeck part: regress on it, viscous, offset
-    extra = np.stack([np.column_stack([lg, rec.omega, np.ones_like(lg)]) for lg in lug])
+    extra = Designs(len(lug), lambda k: np.column_stack([lug[k], rec.omega, np.ones(rec.n)]))
     B0 = np.zeros((rec.n, 0)) if rec.known is None else rec.known
 
     def params(k, c):
