@@ -16,6 +16,7 @@ import numpy as np
 
 from stribeck.core.diagnosis import data
 from stribeck.core.diagnosis.data import Recording, ms
+from stribeck.core.errors import DataError
 from stribeck.core.params import NOMINAL_FRICTION, NOMINAL_RIG
 
 J_PRIME = NOMINAL_RIG.J_prime_A_per_rps2
@@ -120,6 +121,8 @@ def fit_nominal(rec: Recording, sel: np.ndarray, omega: np.ndarray | None = None
     w = rec.omega if omega is None else omega
     dw = rec.domega if omega is None else np.gradient(w, rec.t)
     m = sel & data.moving_mask(w, rec.rate_hz, guard=0)
+    if np.count_nonzero(m) < 50:  # a rig that stands still says nothing of its friction curve
+        raise DataError(f"{int(np.count_nonzero(m))} moving samples to re-identify the friction curve on")
     wm, y = w[m], rec.u[m] - J_PRIME * dw[m]
     grid = np.geomspace(0.03, 3.0, 25)
     k = int(np.argmin([_vp_ms(g, wm, y) for g in grid]))

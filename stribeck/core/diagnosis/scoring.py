@@ -122,6 +122,11 @@ def _null_recording(rec: Recording, run: Trace, seed: int = 12345) -> Recording:
     return prepare(Trace(keep, {"protocol": rec.protocol}))
 
 
+def _surrogates(rec: Recording, base: Baseline, cands: dict[str, Fitted]) -> NoiseFloor:
+    floors = {n: _surrogate_floor(rec, f, base.u_nominal) for n, f in cands.items() if f.channel == "u"}
+    return NoiseFloor(None, None, None, floors)
+
+
 def _surrogate_floor(rec: Recording, f: Fitted, nom_u: np.ndarray) -> tuple[float, float]:
     """Without a protocol: the candidate's u correction shifted by ~1/3 of the record."""
     shift = rec.n // 3
@@ -137,10 +142,12 @@ def noise_floor(rec: Recording, base: Baseline, cands: dict[str, Fitted], device
         run = limits.attempt("noise floor", "time-shifted surrogates instead of a null recording",
                              lambda: _nominal_run(rec, base.nominal), None)  # fmt: skip
     if run is None:
-        floors = {n: _surrogate_floor(rec, f, base.u_nominal) for n, f in cands.items() if f.channel == "u"}
-        return NoiseFloor(None, None, None, floors)
+        return _surrogates(rec, base, cands)
     null = _null_recording(rec, run)
-    nom0 = fit_nominal(null, null.fit)
+    nom0 = limits.attempt("noise floor", "time-shifted surrogates: the null recording cannot be re-identified",
+                          lambda: fit_nominal(null, null.fit), None)  # fmt: skip
+    if nom0 is None:
+        return _surrogates(rec, base, cands)
     gap0 = gap_ms(null, nom0.predict(null.omega, null.domega))
     fitted = fit_candidates(null, nom0, device, set(cands), limits)
     return NoiseFloor(run, null, gap0, {n: (f.channel_before, f.channel_after) for n, f in fitted.items()})
