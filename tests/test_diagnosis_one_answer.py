@@ -42,4 +42,4 @@ def test_the_verdict_the_table_apply_and_compensate_agree(lab_rig_doc):
     assert all(inf.effects[n] == fitted[n] for n in inf.effects)
     table = found_html(doc)
     assert all(n in table for n in names)
-    assert all(html.escape(f"not compensated: {why}") in table for why in inf.not_compensated().values())
+    assert all(html.escape(f"{n}: {why}") in table for n, why in inf.not_compensated().items())

@@ -18,22 +18,25 @@ def found_effects(doc: dict | None) -> dict[str, dict]:
 
 def found_html(doc: dict) -> str:
     """The found effects, in the order found: their fitted parameters, what each closes once
-    added, and what "Apply" and "Compensate" do with each."""
+    added, and what "Apply" and "Compensate" do with each (the reasons below the table, which
+    must fit the control panel's width)."""
+    found = doc.get("found_effects") or []
+    if not found:
+        return ""
     rows = [
         (
             e["name"],
             ", ".join(f"{k}={num(v) if isinstance(v, float) else v}" for k, v in (e.get("params") or {}).items()),
             num(e.get("heldout_shrink"), floor=-10.0),
-            "applied" if e.get("rig_effect") else "no rig effect fits",
-            "fed forward" if e["name"] in FEED_FORWARD else "not compensated: " + NOT_FED_FORWARD.get(e["name"], "-"),
+            "yes" if e.get("rig_effect") else "no",
+            "yes" if e["name"] in FEED_FORWARD else "no",
         )
-        for e in doc.get("found_effects") or []
+        for e in found
     ]
-    if not rows:
-        return ""
-    return "<p><b>Found effects</b> (shrink: of the held-out gap, once this one is added)</p>" + table_html(
-        ("effect", "fitted", "shrink", "Apply", "Compensate"), rows, numeric=(2,)
-    )
+    left = [f"{e['name']}: {NOT_FED_FORWARD.get(e['name'], '-')}" for e in found if e["name"] not in FEED_FORWARD]
+    note = f"<p style='font-size:12px'>Not compensated: {html.escape('; '.join(left))}.</p>" if left else ""
+    head = "<p><b>Found effects</b> (shrink: of the held-out gap, once this one is added)</p>"
+    return head + table_html(("effect", "fitted", "shrink", "applied", "fed forward"), rows, numeric=(2,)) + note
 
 
 def summary_html(doc: dict) -> str:
