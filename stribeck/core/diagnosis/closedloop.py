@@ -64,13 +64,7 @@ def found_entries(found: list, u_gap) -> list[dict]:
 def nominal_unit(nom: NominalFit, effects=()) -> Standin:
     """A model unit (no logger noise) with the re-identified friction curve (kept physical:
     F_S > F_C > 0, F_v >= 0), the datasheet's mechanics and ``effects``."""
-    f_c = max(nom.F_C_A, 1e-6)
-    fr = Tustin(
-        F_S_A=max(nom.F_S_A, f_c + 1e-6),
-        F_C_A=f_c,
-        omega_s_rps=nom.omega_s_rps,
-        F_v_A_per_rps=max(nom.F_v_A_per_rps, 0.0),
-    )
+    fr = Tustin.physical(nom.F_S_A, nom.F_C_A, nom.omega_s_rps, nom.F_v_A_per_rps)
     return Standin(effects=tuple(effects), friction=fr, noise=NO_NOISE, name="model")
 
 

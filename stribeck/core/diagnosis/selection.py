@@ -12,7 +12,7 @@ from itertools import combinations
 import numpy as np
 
 from stribeck.core.diagnosis.candidates import CANDIDATES, Fitted
-from stribeck.core.diagnosis.candidates.base import base_design, batched_lstsq, u_channel
+from stribeck.core.diagnosis.candidates.base import u_hat_on
 from stribeck.core.diagnosis.candidates.channel_i import joint_params
 from stribeck.core.diagnosis.data import Recording, replace_u
 from stribeck.core.diagnosis.limits import Limits
@@ -145,15 +145,6 @@ def _beside_data(
     return _Beside(refitted, known, shift, found[-1][0].u_hat, found_i)
 
 
-def _refit_known(rec: Recording, base: Baseline, s: _Beside, u: np.ndarray, device: str) -> np.ndarray:
-    """The prediction of ``u`` [A] by the nominal columns and the found effects' regressors,
-    refitted on it (what an amplifier's correction leaves for them to carry)."""
-    r2 = replace_u(rec, u, known=s.known)
-    ch = u_channel(r2)
-    pred = batched_lstsq(base_design(r2, base.nominal)[None], ch.y, rec.fit & ch.sel, device)[1][0]
-    return u - (ch.y - pred)
-
-
 def _beside(
     rec: Recording, base: Baseline, s: _Beside, e: Scored, floor: NoiseFloor, n_eff: float, device: str
 ) -> Scored:
@@ -167,7 +158,7 @@ def _beside(
         return (replace(g, u_hat=f2u), score_candidate(g, floor.by_candidate.get(f.name), n_eff, sh2), sh2)
     if f.channel == "i" and f.extra.get("correction") is not None:
         c = _correction(f, s.u_after, s.found_i)  # the found effects refitted on what the amplifier passes
-        f2u = _refit_known(rec, base, s, rec.u - s.shift - c, device) + s.shift + c
+        f2u = u_hat_on(replace_u(rec, rec.u, known=s.known), base.nominal, rec.u - s.shift - c, device)
     else:
         f2u = s.u_after + (f.u_hat - base.u_nominal)
     sh2 = 1.0 - gap_ms(rec, f2u) / base.gap_nominal
@@ -221,7 +212,7 @@ def _next_effect(
             eligible.append(cand)
     if not eligible:
         return None, tried
-    return _by_gain(eligible, lambda e: 1.0 - gap_ms(rec, e[0].u_hat) / base.gap_nominal), tried
+    return _by_gain(eligible, lambda e: e[2]), tried
 
 
 @dataclass(frozen=True, slots=True)

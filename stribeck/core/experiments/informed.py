@@ -47,6 +47,11 @@ NOT_FED_FORWARD = {
 """why each other found effect is not compensated, as the panel and the compensation say it"""
 
 
+def not_compensated(names) -> dict[str, str]:
+    """Why each of ``names`` (found effects without a feed-forward) is not compensated."""
+    return {n: NOT_FED_FORWARD.get(n, "no feed-forward for it") for n in names}
+
+
 @dataclass(frozen=True)
 class Informed:
     weights: NetworkWeights
@@ -163,7 +168,7 @@ class Informed:
 
     def not_compensated(self) -> dict[str, str]:
         """Each found effect without a feed-forward, and why."""
-        return {n: NOT_FED_FORWARD.get(n, "no feed-forward for it") for n in self.ignored}
+        return not_compensated(self.ignored)
 
     def to_json(self) -> dict:
         from stribeck.core.network.model import weights_to_json
@@ -194,12 +199,7 @@ def informed_from_diagnosis(doc: dict) -> Informed:
     found = list(doc.get("found") or [])
     cl = doc.get("closed_loop") or {}
     nom = cl.get("nominal_with_effects") if found and cl.get("nominal_with_effects") else doc["nominal"]["refit"]
-    curve = Tustin(
-        F_S_A=max(nom["F_S_A"], nom["F_C_A"] + 1e-6),
-        F_C_A=max(nom["F_C_A"], 1e-6),
-        omega_s_rps=nom["omega_s_rps"],
-        F_v_A_per_rps=max(nom["F_v_A_per_rps"], 0.0),
-    )
+    curve = Tustin.physical(nom["F_S_A"], nom["F_C_A"], nom["omega_s_rps"], nom["F_v_A_per_rps"])
     w = np.concatenate([speeds(), -speeds()])
     weights = train(TrainingData(w, curve.force_A(w)), baselines=False).lm.weights
     # the found effects with the parameters they were found with, and nothing else

@@ -33,6 +33,13 @@ class Tustin(FrictionModel):
         if self.F_S_A < 0 or self.F_C_A < 0 or self.F_v_A_per_rps < 0 or self.omega_s_rps <= 0:
             raise ParameterError(f"Tustin parameters out of range: {self}")
 
+    @classmethod
+    def physical(cls, F_S_A: float, F_C_A: float, omega_s_rps: float, F_v_A_per_rps: float) -> Tustin:
+        """A curve from fitted levels, kept physical: F_S > F_C > 0, F_v >= 0 (a refit on a
+        recording that barely moves can give any sign)."""
+        f_c = max(F_C_A, 1e-6)
+        return cls(max(F_S_A, f_c + 1e-6), f_c, omega_s_rps, max(F_v_A_per_rps, 0.0))
+
     def kernel_params(self) -> np.ndarray:
         side = [self.F_S_A, self.F_C_A, self.omega_s_rps, self.F_v_A_per_rps]
         return np.array(side + side, dtype=np.float64)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import html
 import math
 
-from stribeck.core.experiments.informed import FEED_FORWARD, NOT_FED_FORWARD
+from stribeck.core.experiments.informed import FEED_FORWARD, not_compensated
 from stribeck.web.text import md, num, table_html
 
 
@@ -33,7 +33,8 @@ def found_html(doc: dict) -> str:
         )
         for e in found
     ]
-    left = [f"{e['name']}: {NOT_FED_FORWARD.get(e['name'], '-')}" for e in found if e["name"] not in FEED_FORWARD]
+    why = not_compensated(e["name"] for e in found if e["name"] not in FEED_FORWARD)
+    left = [f"{n}: {w}" for n, w in why.items()]
     note = f"<p style='font-size:12px'>Not compensated: {html.escape('; '.join(left))}.</p>" if left else ""
     head = "<p><b>Found effects</b> (shrink: of the held-out gap, once this one is added)</p>"
     return head + table_html(("effect", "fitted", "shrink", "applied", "fed forward"), rows, numeric=(2,)) + note

@@ -122,7 +122,8 @@ def scan_extra(
     leave of y and of each E[b] on the fitting rows (Frisch-Waugh-Lovell), the base's from the
     rest; the same least-squares fits as ``scan`` on the joined designs, in a fraction of the
     memory traffic. Returns (index, coefficients [base, extra], prediction, base-only prediction)."""
-    _enough_rows(rec.fit & ch.sel, B0.shape[1] + E[0].shape[1])
+    first = E[0]
+    _enough_rows(rec.fit & ch.sel, B0.shape[1] + first.shape[1])
     f = torch.as_tensor(rec.fit & ch.sel, device=device)
     A0 = torch.as_tensor(B0, dtype=torch.float64, device=device)
     y = torch.as_tensor(ch.y, dtype=torch.float64, device=device)[f]
@@ -132,7 +133,7 @@ def scan_extra(
     keep = S.gt(cut)
     U, S, Vh = U[:, keep], S[keep], Vh[keep]
     ry = y - U @ (U.T @ y)
-    step = max(1, int(CHUNK_BYTES // max(E[0].nbytes, 1)))
+    step = max(1, int(CHUNK_BYTES // max(first.nbytes, 1)))
     # a chunk of designs at a time: small temporaries come back from the heap, big ones are
     # mapped and faulted in afresh each time
     fits = [_extra_fit(U, torch.as_tensor(E[lo : lo + step], dtype=torch.float64, device=device)[:, f, :], ry)
@@ -163,6 +164,15 @@ def _extra_fit(U: torch.Tensor, Ef: torch.Tensor, ry: torch.Tensor) -> tuple[tor
 def u_channel(rec: Recording) -> Channel:
     """The u channel: the current less the datasheet inertia's, on the moving samples [A]."""
     return Channel("u", rec.u - J_PRIME * rec.domega, rec.moving)
+
+
+def u_hat_on(rec: Recording, nom: NominalFit, i: np.ndarray, device: str = "cpu") -> np.ndarray:
+    """u_hat where the current the motor gets is ``i`` [A], not the command (an amplifier between
+    them): the inverse dynamics, friction and the known effects' regressors refitted on it,
+    predicts i, so u_hat = i_hat + (u - i) and u - u_hat = i - i_hat [A]."""
+    y = i - J_PRIME * rec.domega
+    _, pred = batched_lstsq(base_design(rec, nom)[None], y, rec.fit & rec.moving, device)
+    return rec.u - (y - pred[0])
 
 
 def base_design(rec: Recording, nom: NominalFit, omega=None) -> np.ndarray:

@@ -7,8 +7,7 @@ import math
 
 import numpy as np
 
-from stribeck.core.diagnosis.candidates.base import Fitted, base_design, batched_lstsq, lowpass
-from stribeck.core.diagnosis.nominal import J_PRIME
+from stribeck.core.diagnosis.candidates.base import Fitted, lowpass, u_hat_on
 from stribeck.core.params import NOMINAL_RIG
 
 
@@ -68,7 +67,7 @@ def _i_candidate(name, rec, nom, grid, model, param_of, i_of_u, device="cpu"):
     joint = _shift(lowpass(rec.u, 1 - math.exp(-rec.dt_s / tau_j)) if tau_j > 0 else rec.u, T_j, rec.dt_s)
     extra = {"T_s": g, "correction": rec.u - i_g, "joint_tau_s": tau_j, "joint_delay_s": T_j,
              "joint_correction": rec.u - joint}  # fmt: skip
-    return Fitted(name, "i", param_of(g), 1, before, after, _u_hat_amplifier(rec, nom, i_g, device), extra)
+    return Fitted(name, "i", param_of(g), 1, before, after, u_hat_on(rec, nom, i_g, device), extra)
 
 
 JOINT_DELAY_MIN_S = 5e-5
@@ -87,15 +86,6 @@ def _joint_amplifier(f: np.ndarray, H: np.ndarray, w: np.ndarray) -> tuple[float
     err = np.sum(w * np.abs(H[None, None, :] - model) ** 2, axis=2)
     a, b = np.unravel_index(int(np.argmin(err)), err.shape)
     return float(taus[a]), float(Ts[b])
-
-
-def _u_hat_amplifier(rec, nom, i_of_u: np.ndarray, device: str = "cpu") -> np.ndarray:
-    """u_hat with an amplifier model A between command and current: the inverse dynamics
-    (friction refitted) predicts the current, so u_hat = i_hat + (u - A(u)) and
-    u - u_hat = A(u) - i_hat."""
-    y = i_of_u - J_PRIME * rec.domega
-    _, pred = batched_lstsq(base_design(rec, nom)[None], y, rec.fit & rec.moving, device)
-    return rec.u - (y - pred[0])
 
 
 LAG_MIN_S = 5e-4
