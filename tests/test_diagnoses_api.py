@@ -3,6 +3,7 @@ progress, its report, cancelling, the queue's bound, unknown ids."""
 
 import contextlib
 import json
+import socket
 import subprocess
 import sys
 import time
@@ -123,7 +124,6 @@ def test_the_queue_is_bounded_and_jobs_cancel(srv):
 
 @pytest.mark.slow
 def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
-    import socket
     from urllib.parse import urlsplit
 
     from stribeck.server.app import UPLOAD_BODY_BYTES
@@ -153,31 +153,31 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
     # over the limit: 413 before the body has all arrived, announced or streamed
     host, port = urlsplit(base).hostname, urlsplit(base).port
     for header in (f"Content-Length: {UPLOAD_BODY_BYTES + 1}", "Transfer-Encoding: chunked"):
-        with socket.create_connection((host, port), timeout=30) as s:
-            s.sendall(
-                f"POST /api/recordings HTTP/1.1\r\nHost: {host}\r\n{header}\r\n"
-                "Content-Type: multipart/form-data; boundary=x\r\n\r\n".encode()
-            )
-            part = b'--x\r\nContent-Disposition: form-data; name="file"; filename="big.csv"\r\n\r\n'
-            s.sendall(f"{len(part):x}\r\n".encode() + part + b"\r\n" if "chunked" in header else part)
-            chunk = b"a" * (1 << 20)
-            answer = b""
-            s.settimeout(0.05)
-            for _ in range(UPLOAD_BODY_BYTES // len(chunk) + 2):  # a little more than the limit
-                try:
-                    s.sendall(b"100000\r\n" + chunk + b"\r\n" if "chunked" in header else chunk)
-                    answer += s.recv(65536)
-                except (TimeoutError, BlockingIOError):
-                    continue
-                except (BrokenPipeError, ConnectionResetError):
-                    break
-                if answer:
-                    break
-            s.settimeout(10)
-            with contextlib.suppress(TimeoutError, ConnectionResetError):
-                answer += s.recv(65536)
-        assert answer.startswith(b"HTTP/1.1 413"), (header, answer[:200])
+        assert _answer_to_big_upload(host, port, header, UPLOAD_BODY_BYTES).startswith(b"HTTP/1.1 413"), header
     assert sorted(p.name for p in folder.iterdir()) == before
+
+
+def _answer_to_big_upload(host: str, port: int, header: str, limit: int) -> bytes:
+    """What the server answers to an upload over ``limit`` bytes: announced (only the headers
+    are sent) or streamed (chunks until just past the limit, then nothing more). The client
+    never sends beyond what the server reads, so its close is a FIN, not a reset that would
+    drop the answer on its way (a loaded host answers late)."""
+    with socket.create_connection((host, port), timeout=60) as s:
+        s.sendall(
+            f"POST /api/recordings HTTP/1.1\r\nHost: {host}\r\n{header}\r\n"
+            "Content-Type: multipart/form-data; boundary=x\r\n\r\n".encode()
+        )
+        if "chunked" in header:
+            part = b'--x\r\nContent-Disposition: form-data; name="file"; filename="big.csv"\r\n\r\n'
+            s.sendall(f"{len(part):x}\r\n".encode() + part + b"\r\n")
+            chunk = b"a" * (1 << 20)
+            for _ in range(limit // len(chunk) + 1):  # the last one crosses the limit
+                s.sendall(b"100000\r\n" + chunk + b"\r\n")
+        answer = b""
+        with contextlib.suppress(TimeoutError, ConnectionResetError):
+            while b"\r\n\r\n" not in answer and (more := s.recv(65536)):
+                answer += more
+        return answer
 
 
 @pytest.mark.slow

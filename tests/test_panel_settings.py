@@ -112,11 +112,11 @@ def test_live_plots_follow_the_simulated_time(browser, served):
             box = gain_box(page, "kv [1/s]")
             box.fill(str(480 + k))
         time.sleep(2.5)
+        # the page may draw a newer block between the two reads: the state read on both sides
         sim = httpx.get(f"{base}/api/state").json()["sim_time_s"]
         shown = float(t_end.inner_text(timeout=T))
-        assert sim - 2.0 < shown <= sim + 0.1, (
-            f"the plots show t = {shown} s at simulated {sim} s"
-        )  # (the state: a block older)
+        sim_after = httpx.get(f"{base}/api/state").json()["sim_time_s"]
+        assert sim - 2.0 < shown <= sim_after + 0.1, f"the plots show t = {shown} s at simulated {sim}-{sim_after} s"
         for title in ("velocity", "error omega_ref - omega", "current"):
             c = charts(page)[title]
             assert (c["x_min"], c["x_max"]) == (-5.0, 0.0), c
