@@ -114,8 +114,9 @@ def cmd_gap_benchmark(args) -> None:
             workers=args.workers,
             progress=not args.json,
             probe=args.probe,
+            kinds=args.kinds,
         )
         emit(args, d, format_benchmark(d) + f"\nengine: {d['engine']['scheduler']}, {d['engine']['workers']} workers")
         return
-    d = gap_benchmark(seed=args.seed, cases=args.cases, progress=not args.json, probe=args.probe)
+    d = gap_benchmark(seed=args.seed, cases=args.cases, progress=not args.json, probe=args.probe, kinds=args.kinds)
     emit(args, d, format_benchmark(d))

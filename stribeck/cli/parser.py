@@ -12,7 +12,7 @@ from stribeck.cli.instruments import cmd_bench, cmd_bench_capture, cmd_bench_ser
 from stribeck.cli.recordings import cmd_record, cmd_trace
 from stribeck.cli.serve import cmd_serve
 from stribeck.cli.sweeps import cmd_sweep, cmd_sweep_plot
-from stribeck.core.names import PROTOCOLS
+from stribeck.core.names import GAP_CASE_KINDS, PROTOCOLS
 
 INSTRUMENTS = ("bench", "bench-sweep", "bench-capture", "bench-server", "soak")
 """the benchmark and soak commands (stribeck.bench): listed apart in --help"""
@@ -37,6 +37,14 @@ def _positive_int(text: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f"must be 1 or more, got {n}")
     return n
+
+
+def _kinds(text: str) -> tuple[str, ...]:
+    kinds = tuple(k.strip() for k in text.split(",") if k.strip())
+    unknown = [k for k in kinds if k not in GAP_CASE_KINDS]
+    if unknown or not kinds:
+        raise argparse.ArgumentTypeError(f"unknown kinds {unknown}; choose from {', '.join(GAP_CASE_KINDS)}")
+    return kinds
 
 
 def _rig_options(s) -> None:
@@ -143,6 +151,13 @@ def _diagnosis_commands(add) -> None:
         choices=("gap-probe", "gap-probe-slow"),
         default="gap-probe",
         help="the protocol of the gap-probe cases (gap-probe adds null slow probes for F_S and omega_s)",
+    )
+    s.add_argument(
+        "--kinds",
+        type=_kinds,
+        default=GAP_CASE_KINDS,
+        metavar="K1,K2",
+        help=f"only these case kinds, comma-separated (default: all of {','.join(GAP_CASE_KINDS)})",
     )
     s.add_argument("--scheduler", metavar="tcp://HOST:8786", help="run the cases on this Dask cluster")
     s.add_argument("--workers", type=_positive_int, help="run the cases on a local Dask cluster of N worker processes")

@@ -25,4 +25,6 @@ PROTOCOLS = ("gap-probe", "gap-probe-slow", "tracking", "identify")
 """the standard recordings: RIG.md's three and the project's ``gap-probe-slow``
 (:mod:`stribeck.core.experiments.protocols`)"""
 REFERENCES = ("paper", "sine", "constant", "step")
+GAP_CASE_KINDS = ("null", "single", "pair", "outside", "many", "mixed", "scenario")
+"""the gap benchmark's case kinds (:mod:`stribeck.core.diagnosis.benchmark`)"""
 GAIN_SET_NAMES = {"sim": "paper-sim", "exp": "paper-exp"}

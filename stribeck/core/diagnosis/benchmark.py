@@ -17,6 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stribeck.core.diagnosis.pipeline import diagnose
+from stribeck.core.names import GAP_CASE_KINDS
 from stribeck.core.recording.record import record
 from stribeck.core.standin.effects import CATALOGUE
 from stribeck.core.standin.outside import OUTSIDE
@@ -31,6 +32,13 @@ TARGETS = {
     "outside_catalogue_recall": 0.90,
     "false_outside_catalogue_rate": 0.05,
     "slow_probe_nominal_error": 0.05,
+    "many_recall": 0.85,
+    "many_precision": 0.90,
+    "many_median_explained_share": 0.80,
+    "mixed_known_found_rate": 0.90,
+    "mixed_outside_flagged_rate": 0.90,
+    "lab_rig_min_found": 6,
+    "every_effect_min_found": 8,
 }
 NOMINAL_KEYS = ("F_S_A", "F_C_A", "omega_s_rps", "F_v_A_per_rps")
 """the refit's parameters whose error against the unit's own curve a null case reports"""
@@ -55,6 +63,18 @@ TRACKING_BUMP_CENTRE_M = (0.01, 0.04)
 """a friction bump on a tracking run is centred here [m]: tracking visits 0-5 cm of the stroke
 (the datasheet's 1-11 cm is the part the gap probe visits); elsewhere the recording would not
 hold the effect at all"""
+MANY_SIZE = (3, 7)
+"""catalogue effects in a ``many`` case, drawn per case (a rig holds them all at once: the
+every-effect scenario holds the eleven)"""
+MANY_PER_CASES = 5
+"""``many`` cases per ``--cases`` (20 at ``--cases 4``)"""
+MIXED_PER_CASES = 3
+"""``mixed`` cases per ``--cases``: one catalogue effect beside one test-only effect"""
+SCENARIOS = ("lab-rig", "every-effect")
+"""the shipped many-effect scenarios, each recorded on SCENARIO_SEEDS unit seeds"""
+SCENARIO_SEEDS = 5
+"""seeds of each scenario (one at ``--cases 1``)"""
+KINDS = GAP_CASE_KINDS
 
 
 def _tracking_draw(name: str, rng: np.random.Generator):
@@ -64,13 +84,14 @@ def _tracking_draw(name: str, rng: np.random.Generator):
     return e
 
 
-def plan(seed: int, cases: int, outside: bool = True, probe: str = "gap-probe") -> list[dict]:
+def plan(seed: int, cases: int, outside: bool = True, probe: str = "gap-probe", kinds=KINDS) -> list[dict]:
     """The cases: ``cases`` draws of each effect, ``cases`` nulls, the pairs and the tracking runs,
     and (``outside``) ``cases`` draws of each test-only effect outside the catalogue, recorded
     with ``probe`` (``gap-probe`` or ``gap-probe-slow``); with the plain probe also ``cases``
-    null slow probes, whose refit's F_S and omega_s the benchmark checks. The outside and slow
-    cases come from generators of their own, so that the other cases stay what they were for a
-    seed."""
+    null slow probes, whose refit's F_S and omega_s the benchmark checks; then the many-effect
+    kinds (:func:`_many_cases`). Only the case kinds in ``kinds``. The outside, slow and
+    many-effect cases come from generators of their own, so that the other cases stay what they
+    were for a seed."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(cases):
@@ -96,6 +117,28 @@ def plan(seed: int, cases: int, outside: bool = True, probe: str = "gap-probe") 
         for _ in range(cases):
             seed_slow = int(rng_slow.integers(2**31))
             out.append({"kind": "null", "protocol": "gap-probe-slow", "effects": [], "seed": seed_slow})
+    out += _many_cases(seed, cases, probe)
+    return [c for c in out if c["kind"] in kinds]
+
+
+def _many_cases(seed: int, cases: int, probe: str) -> list[dict]:
+    """``many``: MANY_SIZE catalogue effects at once; ``mixed``: one beside a test-only effect;
+    ``scenario``: the shipped scenarios on their seeds. Generators of their own, as the outside cases'."""
+    rng = np.random.default_rng([seed, 32])
+    out = []
+    for _ in range(MANY_PER_CASES * cases):
+        names = rng.choice(list(CATALOGUE), size=int(rng.integers(MANY_SIZE[0], MANY_SIZE[1] + 1)), replace=False)
+        out.append({"kind": "many", "protocol": probe, "effects": [CATALOGUE[n].draw(rng) for n in names],
+                    "seed": int(rng.integers(2**31))})  # fmt: skip
+    for _ in range(MIXED_PER_CASES * cases):
+        known = CATALOGUE[str(rng.choice(list(CATALOGUE)))].draw(rng)
+        unknown = OUTSIDE[str(rng.choice(list(OUTSIDE)))].draw(rng)
+        out.append({"kind": "mixed", "protocol": probe, "effects": [known, unknown],
+                    "seed": int(rng.integers(2**31))})  # fmt: skip
+    for name in SCENARIOS:
+        for _ in range(SCENARIO_SEEDS if cases > 1 else 1):
+            out.append({"kind": "scenario", "scenario": name, "protocol": probe, "effects": [],
+                        "seed": int(rng.integers(2**31))})  # fmt: skip
     return out
 
 
@@ -104,18 +147,19 @@ def _ratio(a, b):
 
 
 def run_case(case: dict) -> dict:
-    sd = build_standin(None, tuple(case["effects"]), seed=case["seed"])
+    sd = build_standin(case.get("scenario"), tuple(case["effects"]), seed=case["seed"])
     tr = record(case["protocol"], sd, seed=case["seed"])  # no labels: the diagnosis is not told
     t0 = time.perf_counter()
     doc = diagnose(tr, closed_loop=False).to_json()
     elapsed = time.perf_counter() - t0
     by_name = {e["name"]: e for e in doc["effects"]}
-    truth = [e.name for e in case["effects"]]
+    truth = [e.name for e in case["effects"]] if case["effects"] else [e.name for e in sd.effects]
     return {
         "kind": case["kind"],
+        "scenario": case.get("scenario"),
         "protocol": case["protocol"],
         "truth": truth,
-        "params": {e.name: e.params() for e in case["effects"]},
+        "params": {e.name: e.params() for e in sd.effects},
         "seed": case["seed"],
         "top_effect": doc["top_effect"],
         "found": doc["found"],
@@ -162,6 +206,48 @@ def _nominal_errors(nulls: list[dict]) -> dict:
     return out
 
 
+def _case_counts(r: dict) -> dict:
+    """A case's known effects against those found: hits, misses and false finds."""
+    known = [n for n in r["truth"] if n in CATALOGUE]
+    found = r["found"] or []
+    return {"known": len(known), "hits": len(set(known) & set(found)), "false": len(set(found) - set(known))}
+
+
+def _verdict_right(r: dict) -> bool:
+    """The verdict reads "explained by ..." when every effect is in the catalogue, "explained in
+    part by ..." beside one that is not."""
+    return r["verdict"].startswith("explained in part by" if r["kind"] == "mixed" else "explained by")
+
+
+def _many_summary(results: list[dict]) -> dict:
+    """By case kind (and scenario): effect recall and precision over all its cases, the median
+    explained share and how often the verdict is right."""
+    out = {}
+    groups: dict[str, list] = {}
+    for r in results:
+        if r["kind"] in ("many", "mixed", "scenario"):
+            groups.setdefault(r["kind"] if r["kind"] != "scenario" else r["scenario"], []).append(r)
+    for key, rs in groups.items():
+        c = [_case_counts(r) for r in rs]
+        hits, known, false = (sum(x[k] for x in c) for k in ("hits", "known", "false"))
+        out[key] = {
+            "cases": len(rs),
+            "recall": hits / known if known else None,
+            "precision": hits / (hits + false) if hits + false else None,
+            "median_explained_share": float(np.median([r["explained_share"] for r in rs])),
+            "verdict_right_rate": float(np.mean([_verdict_right(r) for r in rs])),
+            "found_of_known": [f"{x['hits']}/{x['known']}" for x in c],
+            "min_found": min(x["hits"] for x in c),
+            "median_elapsed_s": float(np.median([r["elapsed_s"] for r in rs])),
+            "false_finds": false,
+            "flagged_outside": int(sum(bool(r["outside_catalogue"]) for r in rs)),
+        }
+        if key == "mixed":
+            out[key]["known_found_rate"] = float(np.mean([x["hits"] == x["known"] for x in c]))
+            out[key]["outside_flagged_rate"] = float(np.mean([bool(r["outside_catalogue"]) for r in rs]))
+    return out
+
+
 def summarize(results: list[dict]) -> dict:
     singles = [r for r in results if r["kind"] == "single"]
     nulls = [r for r in results if r["kind"] == "null"]
@@ -196,16 +282,17 @@ def summarize(results: list[dict]) -> dict:
         "slow_probe_nominal_error": max(slow["F_S_A"], slow["omega_s_rps"]) if slow else None,
         "threshold_margins": _margins(results),
         "confusion": confusion,
+        "many_effects": _many_summary(results),
         "median_elapsed_s": float(np.median([r["elapsed_s"] for r in results])),
         "targets": TARGETS,
     }
 
 
-def gap_benchmark(seed: int = 1, cases: int = 2, progress: bool = True, probe: str = "gap-probe") -> dict:
+def gap_benchmark(seed: int = 1, cases: int = 2, progress: bool = True, probe: str = "gap-probe", kinds=KINDS) -> dict:
     import torch
 
     torch.set_num_threads(1)  # many small fits: threads only contend
-    todo = plan(seed, cases, probe=probe)
+    todo = plan(seed, cases, probe=probe, kinds=kinds)
     results = []
     for case in tqdm(todo, desc="gap-benchmark", unit="case", disable=not progress):
         results.append(run_case(case))
@@ -225,16 +312,46 @@ def _nominal_lines(d: dict) -> list[str]:
     return lines
 
 
+def _num(v, spec: str = ".3f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _many_lines(d: dict) -> list[str]:
+    """The many-effect kinds: recall, precision, explained share and verdicts, by kind."""
+    t = d.get("targets") or TARGETS
+    goals = {
+        "many": f"recall >= {t['many_recall']}, precision >= {t['many_precision']},"
+        f" explained >= {t['many_median_explained_share']}",
+        "mixed": f"known found >= {t['mixed_known_found_rate']}, outside flagged >= {t['mixed_outside_flagged_rate']}",
+        "lab-rig": f">= {t['lab_rig_min_found']} found on every seed, nothing false, not outside",
+        "every-effect": f">= {t['every_effect_min_found']} found",
+    }
+    lines = []
+    for key, g in (d.get("many_effects") or {}).items():
+        lines.append(
+            f"  {key:13s} {g['cases']:3d} cases: recall {_num(g['recall'])}, precision {_num(g['precision'])},"
+            f" explained {_num(g['median_explained_share'])}, verdict right {_num(g['verdict_right_rate'])},"
+            f" outside {g['flagged_outside']}, median {g['median_elapsed_s']:.1f} s   (target {goals.get(key, '-')})"
+        )
+        if key == "mixed":
+            rates = _num(g["known_found_rate"]), _num(g["outside_flagged_rate"])
+            lines.append(f"    known found {rates[0]}, outside flagged {rates[1]}")
+        else:
+            lines.append(f"    found of known: {' '.join(g['found_of_known'])}; false finds {g['false_finds']}")
+    return lines
+
+
 def format_benchmark(d: dict) -> str:
     labels = list(d["confusion"])
     short = {n: n[:6] for n in labels}
     lines = [
         f"gap-benchmark, seed {d['seed']} (thresholds set on seed {d['tuning_seed']}), {len(d['cases'])} cases:",
-        f"  top-1 accuracy, single effects   {d['top1_accuracy']:.3f}   (target >= 0.95)",
-        f"  false positives on null cases    {d['null_false_positive_rate']:.3f}   (target 0)",
-        f"  median held-out shrink           {d['median_heldout_shrink']:.3f}   (target >= 0.80)",
-        f"  pairs with both in the top two   {d['pair_top2_rate']:.3f}   (target >= 0.80)",
+        f"  top-1 accuracy, single effects   {_num(d['top1_accuracy'])}   (target >= 0.95)",
+        f"  false positives on null cases    {_num(d['null_false_positive_rate'])}   (target 0)",
+        f"  median held-out shrink           {_num(d['median_heldout_shrink'])}   (target >= 0.80)",
+        f"  pairs with both in the top two   {_num(d['pair_top2_rate'])}   (target >= 0.80)",
         f"  median diagnosis time            {d['median_elapsed_s']:.1f} s",
+        *_many_lines(d),
     ]
     if d.get("outside_catalogue_recall") is not None:
         lines += [
@@ -242,8 +359,8 @@ def format_benchmark(d: dict) -> str:
             f"  ... remainder names its variable {d['remainder_variable_rate']:.3f}",
         ]
     lines += [
-        f"  false outside_catalogue, catalogue cases {d['false_outside_catalogue_rate']:.3f}   (target <= 0.05)",
-        f"  outside_catalogue on null cases  {d['null_outside_catalogue_rate']:.3f}   (target 0)",
+        f"  false outside_catalogue, catalogue cases {_num(d['false_outside_catalogue_rate'])}   (target <= 0.05)",
+        f"  outside_catalogue on null cases  {_num(d['null_outside_catalogue_rate'])}   (target 0)",
         *_nominal_lines(d),
         "confusion (rows: the effect recorded, columns: the top effect found):",
         " " * 20 + " ".join(f"{short[p]:>6s}" for p in labels),
@@ -263,6 +380,6 @@ def format_benchmark(d: dict) -> str:
         named = c["kind"] == "outside" and c["remainder_variable"] == OUTSIDE[c["truth"][0]].variable
         if c["kind"] == "outside" and not (c["outside_catalogue"] and named):
             lines.append(f"  outside missed: {c['truth'][0]} {c['params']} -> {c['verdict']}")
-        elif c["kind"] != "outside" and c.get("outside_catalogue"):
+        elif c["kind"] not in ("outside", "mixed") and c.get("outside_catalogue"):
             lines.append(f"  false outside: {c['truth'] or 'null'} ({c['protocol']}) -> {c['verdict']}")
     return "\n".join(lines)

@@ -5,7 +5,7 @@ plan's order: the same seed gives the same confusion matrix as the sequential ru
 
 from __future__ import annotations
 
-from stribeck.core.diagnosis.benchmark import TUNING_SEED, plan, run_case, summarize
+from stribeck.core.diagnosis.benchmark import KINDS, TUNING_SEED, plan, run_case, summarize
 from stribeck.core.sweep.engine import client_for
 from stribeck.core.sweep.tasks import pin_threads
 
@@ -37,8 +37,9 @@ def gap_benchmark_dask(
     workers: int | None = None,
     progress: bool = True,
     probe: str = "gap-probe",
+    kinds=KINDS,
 ) -> dict:
-    todo = plan(seed, cases, probe=probe)
+    todo = plan(seed, cases, probe=probe, kinds=kinds)
     with client_for(scheduler, workers) as client:
         n_workers = len(client.nthreads())
         results = run_cases(client, todo, key=f"gap-{seed}-{cases}", progress=progress)
