@@ -342,6 +342,23 @@ def test_the_shortest_recording_is_counted_in_samples():
         prepare(trace(4990, 1_000.0))
 
 
+def test_a_refit_gone_negative_drives_no_contact_simulation_to_infinity(null_probe):
+    """On a recording of many effects the nominal refit can come out with negative friction (seed 2's
+    16th `many` case of `--cases 4`: F_S -0.74 A, F_v -0.016 A/rps): the gear play's carriage then
+    gained energy and diverged, and MKL printed its complaint into the --json document. The
+    carriage runs on the physical curve, and a design that is not finite is never fitted."""
+    from stribeck.core.diagnosis.candidates import channel_x
+    from stribeck.core.diagnosis.candidates.base import batched_lstsq
+
+    rec = prepare(null_probe)
+    bad = replace(fit_nominal(rec, rec.fit), F_S_A=-0.74, F_C_A=-0.026, F_v_A_per_rps=-0.016)
+    X, _ = channel_x._contact_designs(rec, bad, channel_x.BACKLASH_GAPS_REV, 150.0, channel_x.COARSE_SUBSTEPS)
+    assert np.isfinite(X).all()
+    X[0, rec.fit.argmax(), 1] = np.nan
+    with pytest.raises(DataError, match="non-finite"):
+        batched_lstsq(X, rec.u, rec.fit)
+
+
 def test_what_cannot_be_fitted_is_a_stated_limit_and_the_rest_goes_on():
     from stribeck.core.diagnosis.candidates.base import batched_lstsq
     from stribeck.core.diagnosis.limits import Limits

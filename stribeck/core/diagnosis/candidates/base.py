@@ -80,6 +80,9 @@ def batched_lstsq(X: np.ndarray, y: np.ndarray, fit: np.ndarray, device: str = "
     Xt = torch.as_tensor(X, dtype=torch.float64, device=device)
     yt = torch.as_tensor(y, dtype=torch.float64, device=device)
     f = torch.as_tensor(fit, device=device)
+    if not (torch.isfinite(Xt[:, f, :]).all() and torch.isfinite(yt[f]).all()):
+        # MKL would print its complaint to stdout (into a --json document) and return garbage
+        raise DataError("a design or the target holds non-finite values on the fitting samples")
     Xf = Xt[:, f, :]
     # column scaling keeps the normal equations well conditioned
     scale = Xf.abs().amax(dim=1, keepdim=True).clamp_min(1e-30)
@@ -107,11 +110,15 @@ def u_ms(rec: Recording, r: np.ndarray, sel: np.ndarray) -> float:
 
 
 def scan(X: np.ndarray, ch: Channel, rec: Recording, device: str) -> tuple[int, np.ndarray, np.ndarray]:
-    """Best grid point by MS on the fitting part: (index, coefficients, prediction)."""
-    coef, pred = batched_lstsq(X, ch.y, rec.fit & ch.sel, device)
+    """Best grid point by MS on the fitting part: (index, coefficients, prediction). A grid point
+    whose design is not finite (a simulation that diverged) is not a candidate."""
+    ok = np.flatnonzero(np.isfinite(X).all(axis=(1, 2)))
+    if len(ok) == 0:
+        raise DataError(f"all {len(X)} designs of the grid hold non-finite values")
+    coef, pred = batched_lstsq(X[ok], ch.y, rec.fit & ch.sel, device)
     fit_ms = np.mean((pred[:, rec.fit & ch.sel] - ch.y[rec.fit & ch.sel]) ** 2, axis=1)
     k = int(np.argmin(fit_ms))
-    return k, coef[k], pred[k]
+    return int(ok[k]), coef[k], pred[k]
 
 
 def scan_extra(

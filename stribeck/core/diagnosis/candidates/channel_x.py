@@ -19,6 +19,7 @@ from stribeck.core.diagnosis.candidates.base import (
     smooth,
 )
 from stribeck.core.diagnosis.data import TRAVEL_M_PER_REV, ms
+from stribeck.core.friction.tustin import Tustin
 
 
 def _stretch(rec) -> np.ndarray:
@@ -110,9 +111,12 @@ def _contact_designs(rec, nom, gaps, f_hz, n_sub: int = CONTACT_SUBSTEPS) -> tup
     mu = J_MOTOR * J_CARRIAGE / (J_MOTOR + J_CARRIAGE)
     wr = 2.0 * math.pi * f_hz
     k, c = wr * wr * mu, 2.0 * CONTACT_ZETA * wr * mu
+    # a refit on a recording of many effects can come out negative: the carriage would gain
+    # energy from its friction and diverge
+    fr = Tustin.physical(nom.F_S_A, nom.F_C_A, nom.omega_s_rps, nom.F_v_A_per_rps)
     sims = [
-        _contact(rec.theta, rec.omega, rec.dt_s, 0.5 * g, k, c, nom.F_S_A, nom.F_C_A, nom.omega_s_rps,
-                 nom.F_v_A_per_rps, J_CARRIAGE, n_sub)
+        _contact(rec.theta, rec.omega, rec.dt_s, 0.5 * g, k, c, fr.F_S_A, fr.F_C_A, fr.omega_s_rps,
+                 fr.F_v_A_per_rps, J_CARRIAGE, n_sub)
         for g in gaps
     ]  # fmt: skip
     X = np.stack([np.column_stack([rec.domega, tau, np.ones(rec.n)]) for _, _, tau in sims])
