@@ -14,6 +14,8 @@ from stribeck.core.recording.record import record
 from stribeck.core.standin.scenarios import build_standin, load_scenario
 from stribeck.web.tabs.diagnose_view import found_effects, found_html
 
+pytestmark = pytest.mark.slow  # the lab-rig diagnosis they share takes 16 s
+
 
 @pytest.fixture(scope="module")
 def lab_rig_doc() -> dict:

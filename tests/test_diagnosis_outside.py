@@ -140,6 +140,7 @@ def test_diagnosis_says_a_drag_is_not_in_the_catalogue(drag_doc):
     assert doc["explained_share"] == pytest.approx(1.0 - doc["gap"]["unexplained"])
 
 
+@pytest.mark.slow
 def test_report_and_panel_show_the_verdict_first(drag_doc, tmp_path):
     from stribeck.core.diagnosis.report import format_diagnosis, write_report
     from stribeck.web.tabs.diagnose_view import summary_html
@@ -166,6 +167,7 @@ def test_an_effect_that_grows_the_common_gap_is_not_found():
     assert [e[0].name for e in _top([entry("backlash", 0.95, -0.005)])] == ["backlash"]  # within 1 %
 
 
+@pytest.mark.slow
 def test_candidates_are_scored_against_a_refit_held_to_the_tolerances_too(drag_doc):
     """Against the refit held within 5 % of the datasheet, the drag the free refit swallowed is
     a gap again: an asymmetry (a catalogue effect) closes some of it, but not all: the

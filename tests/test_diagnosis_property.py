@@ -42,6 +42,7 @@ def rig(draw):
     return scenario, tuple(draw(effect(n)) for n in names), draw(st.integers(0, 10_000))
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(120 + 60 * EXAMPLES)  # a recording and a whole diagnosis each
 @settings(max_examples=EXAMPLES, deadline=None, derandomize=EXAMPLES < 20, suppress_health_check=list(HealthCheck))
 @given(rig())

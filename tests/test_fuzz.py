@@ -15,6 +15,7 @@ def test_the_corpus_reads(tmp_path):
         assert len(load(path)["t"]) > 0, name
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("error::ResourceWarning")
 def test_mutated_recordings_read_or_are_refused_with_a_data_error(tmp_path):
     fuzz(FUZZ_EXAMPLES, tmp_path)

@@ -145,6 +145,7 @@ def test_rack_pinion_summary():
     assert d["cannot_say"] and all(c["why"] for c in d["cannot_say"])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (REAL / "hsm150").is_dir(), reason="hsm150 data not found")
 def test_hsm150_on_the_command_line_reads_as_text_and_writes_its_report(tmp_path):
     import subprocess
@@ -193,6 +194,7 @@ def _write_csv(path: Path, cols: dict, opener=open) -> None:
             f.write(",".join(repr(float(x)) for x in row) + "\n")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (REAL / "hsm150").is_dir(), reason="hsm150 data not found")
 def test_hsm150_remainder_finds_nothing_in_the_data_and_a_ripple_put_into_them(tmp_path):
     """The remainder of the real runs: nothing the library carries to a held-out repeat. The

@@ -113,6 +113,7 @@ def test_cluster_sweep_every_row_once_and_equal_to_sequential_bit_for_bit(cluste
     assert not list(out.glob(".*"))  # no temporary part left
 
 
+@pytest.mark.slow
 def test_killed_worker_mid_sweep_still_every_row(tmp_path):
     spec = tmp_path / "long.toml"
     kv = [300.0 + 20 * k for k in range(40)]
