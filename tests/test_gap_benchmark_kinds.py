@@ -57,3 +57,12 @@ def test_recall_precision_and_verdicts_are_counted_per_kind():
     assert "top-1 accuracy, single effects   -" in text
     assert "many            2 cases: recall 0.800, precision 0.800" in text, text
     assert "known found 0.500, outside flagged 1.000" in text
+
+
+def test_kinds_on_the_command_line_are_checked(capsys):
+    from stribeck.cli import build_parser
+
+    assert build_parser().parse_args(["gap-benchmark", "--kinds", "many, mixed"]).kinds == ("many", "mixed")
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["gap-benchmark", "--kinds", "many,lots"])
+    assert exc.value.code == 2 and "unknown kinds ['lots']" in capsys.readouterr().err
