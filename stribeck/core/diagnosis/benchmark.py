@@ -74,7 +74,6 @@ SCENARIOS = ("lab-rig", "every-effect")
 """the shipped many-effect scenarios, each recorded on SCENARIO_SEEDS unit seeds"""
 SCENARIO_SEEDS = 5
 """seeds of each scenario (one at ``--cases 1``)"""
-KINDS = GAP_CASE_KINDS
 
 
 def _tracking_draw(name: str, rng: np.random.Generator):
@@ -84,7 +83,7 @@ def _tracking_draw(name: str, rng: np.random.Generator):
     return e
 
 
-def plan(seed: int, cases: int, outside: bool = True, probe: str = "gap-probe", kinds=KINDS) -> list[dict]:
+def plan(seed: int, cases: int, outside: bool = True, probe: str = "gap-probe", kinds=GAP_CASE_KINDS) -> list[dict]:
     """The cases: ``cases`` draws of each effect, ``cases`` nulls, the pairs and the tracking runs,
     and (``outside``) ``cases`` draws of each test-only effect outside the catalogue, recorded
     with ``probe`` (``gap-probe`` or ``gap-probe-slow``); with the plain probe also ``cases``
@@ -288,7 +287,9 @@ def summarize(results: list[dict]) -> dict:
     }
 
 
-def gap_benchmark(seed: int = 1, cases: int = 2, progress: bool = True, probe: str = "gap-probe", kinds=KINDS) -> dict:
+def gap_benchmark(
+    seed: int = 1, cases: int = 2, progress: bool = True, probe: str = "gap-probe", kinds=GAP_CASE_KINDS
+) -> dict:
     import torch
 
     torch.set_num_threads(1)  # many small fits: threads only contend

@@ -5,7 +5,8 @@ plan's order: the same seed gives the same confusion matrix as the sequential ru
 
 from __future__ import annotations
 
-from stribeck.core.diagnosis.benchmark import KINDS, TUNING_SEED, plan, run_case, summarize
+from stribeck.core.diagnosis.benchmark import TUNING_SEED, plan, run_case, summarize
+from stribeck.core.names import GAP_CASE_KINDS
 from stribeck.core.sweep.engine import client_for
 from stribeck.core.sweep.tasks import pin_threads
 
@@ -37,7 +38,7 @@ def gap_benchmark_dask(
     workers: int | None = None,
     progress: bool = True,
     probe: str = "gap-probe",
-    kinds=KINDS,
+    kinds=GAP_CASE_KINDS,
 ) -> dict:
     todo = plan(seed, cases, probe=probe, kinds=kinds)
     with client_for(scheduler, workers) as client:

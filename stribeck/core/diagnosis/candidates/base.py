@@ -80,10 +80,10 @@ def batched_lstsq(X: np.ndarray, y: np.ndarray, fit: np.ndarray, device: str = "
     Xt = torch.as_tensor(X, dtype=torch.float64, device=device)
     yt = torch.as_tensor(y, dtype=torch.float64, device=device)
     f = torch.as_tensor(fit, device=device)
-    if not (torch.isfinite(Xt[:, f, :]).all() and torch.isfinite(yt[f]).all()):
+    Xf = Xt[:, f, :]
+    if not (torch.isfinite(Xf).all() and torch.isfinite(yt[f]).all()):
         # MKL would print its complaint to stdout (into a --json document) and return garbage
         raise DataError("a design or the target holds non-finite values on the fitting samples")
-    Xf = Xt[:, f, :]
     # column scaling keeps the normal equations well conditioned
     scale = Xf.abs().amax(dim=1, keepdim=True).clamp_min(1e-30)
     A = Xf / scale
