@@ -52,7 +52,13 @@ from stribeck.server.messages import (
     LoopStop,
     StateUpdate,
 )
-from stribeck.server.realtime import RT_PRIORITY_HELPERS, freeze_after_full_collections, name_thread, set_realtime
+from stribeck.server.realtime import (
+    RT_PRIORITY_HELPERS,
+    freeze_after_full_collections,
+    name_thread,
+    one_math_thread,
+    set_realtime,
+)
 from stribeck.server.state import LoopState
 
 log = logging.getLogger("stribeck.loop")
@@ -218,6 +224,7 @@ def loop_main(commands, out, settings: LiveSettings, recordings: Path, parent_pi
     for sig in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C or a stop of the group: the server stops us,
         signal.signal(sig, signal.SIG_IGN)  # after its last answers (and we die with it regardless)
     sys.setswitchinterval(0.0005)
+    one_math_thread()
     hub = _ChildHub()
     freeze_after_full_collections()
     lt = LoopThread(hub, settings, recordings=recordings)

@@ -30,6 +30,7 @@ from stribeck.server.messages import (
     DiagnosisRequest,
     PlotSeries,
 )
+from stribeck.server.realtime import one_math_thread
 
 WORKER_NICE = 10
 """the diagnosis process's nice value: it yields the CPU to the loop and the web threads"""
@@ -88,6 +89,7 @@ def _child(request: DiagnosisRequest, out) -> None:
     tqdm.set_lock(threading.RLock())
     with contextlib.suppress(OSError):
         os.nice(WORKER_NICE)
+    one_math_thread()  # a second BLAS thread made it no faster, and its spinning took CPU from the loop
     try:
         out.send(_diagnosis(request, lambda f, s: out.send(DiagnosisProgress(f, s))))
     except StribeckError as exc:
