@@ -59,6 +59,20 @@ def test_recall_precision_and_verdicts_are_counted_per_kind():
     assert "known found 0.500, outside flagged 1.000" in text
 
 
+def test_effects_said_to_be_alike_a_found_one_count_as_named_not_found():
+    """Recall stays the found effects'; the named recall adds those the diagnosis said it cannot
+    tell from a found one, and only the true ones among them."""
+    r = _result(
+        "scenario", ["payload", "backlash", "cogging"], ["payload"], "explained by payload", scenario="every-effect"
+    )
+    r["alike"] = {"payload": ["backlash", "string_compliance"]}  # string_compliance is not on this rig
+    s = summarize([r])["many_effects"]["every-effect"]
+    assert s["recall"] == pytest.approx(1 / 3) and s["recall_with_alike"] == pytest.approx(2 / 3)
+    assert s["found_of_known"] == ["1/3"] and s["named_of_known"] == ["2/3"]
+    text = format_benchmark({**summarize([r]), "seed": 7, "tuning_seed": 1000, "cases": [r]})
+    assert "with those not told apart from a found one: 2/3 (recall 0.667)" in text, text
+
+
 def test_kinds_on_the_command_line_are_checked(capsys):
     from stribeck.cli import build_parser
 

@@ -1,10 +1,12 @@
-"""Process plumbing shared by the server's helpers and the diagnosis's worker (Linux)."""
+"""Process plumbing shared by the server's helpers, the diagnosis's worker and the sweeps' (Linux)."""
 
 from __future__ import annotations
 
+import functools
 import multiprocessing as mp
 import os
 import signal
+import sys
 
 
 def die_with_parent() -> None:
@@ -21,3 +23,28 @@ def die_with_parent() -> None:
     parent = mp.parent_process()
     if parent is not None and os.getppid() != parent.pid:
         os._exit(1)
+
+
+MATH_THREADS = 1
+"""BLAS and OpenMP threads per process of the server (the server, the loop, the diagnosis
+worker), of a sweep's workers and of the gap benchmark"""
+_MATH_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_math_thread() -> None:
+    """MATH_THREADS BLAS and OpenMP threads in this process, and in the processes it starts from
+    now on (they read the environment when they load the libraries). Their idle threads spin for
+    a CPU the loop and the diagnosis need, and on two cores a second one made nothing faster
+    (docs/performance.md)."""
+    _limit_math_threads(os.getpid())  # once a process: a sweep's worker asks on every task
+
+
+@functools.cache
+def _limit_math_threads(pid: int) -> None:
+    from threadpoolctl import threadpool_limits
+
+    for var in _MATH_THREAD_VARS:
+        os.environ[var] = str(MATH_THREADS)
+    threadpool_limits(MATH_THREADS)
+    if "torch" in sys.modules:  # torch keeps its own count; never imported for this alone
+        sys.modules["torch"].set_num_threads(MATH_THREADS)

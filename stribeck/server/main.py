@@ -14,6 +14,7 @@ from pathlib import Path
 import uvicorn
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
+from stribeck.core.proc import one_math_thread
 from stribeck.server import realtime
 from stribeck.server.app import ServeConfig, create_app
 
@@ -85,7 +86,7 @@ def serve(args, panel=None) -> int:
     sys.setswitchinterval(0.0005)
     realtime.limit_arenas()  # before the server's threads start, which would each take an arena
     realtime.fix_mmap_threshold()
-    realtime.one_math_thread()  # before the loop and the diagnoses start: they inherit it
+    one_math_thread()  # before the loop and the diagnoses start: they inherit it
     if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` writes every thread's stack to stderr
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     if hasattr(signal, "SIGUSR2"):  # `kill -USR2 PID` starts tracemalloc, then says what it kept

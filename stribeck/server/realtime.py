@@ -1,5 +1,5 @@
 """What the loop and the server need at run time to keep the loop's time: the real-time
-scheduling class, one math thread, OS thread names, the C heap's settings, the cyclic
+scheduling class, OS thread names, the C heap's settings, the cyclic
 collector's freeze, and the two procfs clocks the loop reads on every block (its own wait for a
 CPU, the hypervisor's steal) to tell its lateness from CPU time taken away from it. Linux; elsewhere each call does
 nothing and says so. The benchmarks' /proc measurements live in :mod:`stribeck.bench.procstat`;
@@ -80,25 +80,6 @@ def name_thread(name: str) -> None:
     """Give the calling thread an OS name (``top -H``, py-spy and /proc show it)."""
     with contextlib.suppress(AttributeError):  # no C library, or no prctl
         _LIBC.prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
-
-
-MATH_THREADS = 1
-"""BLAS and OpenMP threads per server process (the server, the loop, the diagnosis worker)"""
-_MATH_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def one_math_thread() -> None:
-    """MATH_THREADS BLAS and OpenMP threads in this process, and in the processes it starts from
-    now on (they read the environment when they load the libraries). Their idle threads spin for
-    a CPU the loop and the diagnosis need, and on two cores a second one made nothing faster
-    (docs/performance.md)."""
-    from threadpoolctl import threadpool_limits
-
-    for var in _MATH_THREAD_VARS:
-        os.environ[var] = str(MATH_THREADS)
-    threadpool_limits(MATH_THREADS)
-    if "torch" in sys.modules:  # torch keeps its own count; never imported for this alone
-        sys.modules["torch"].set_num_threads(MATH_THREADS)
 
 
 RT_PRIORITY = 10

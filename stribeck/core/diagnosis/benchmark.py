@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from stribeck.core.diagnosis.pipeline import diagnose
 from stribeck.core.names import GAP_CASE_KINDS
+from stribeck.core.proc import one_math_thread
 from stribeck.core.recording.record import record
 from stribeck.core.standin.effects import CATALOGUE
 from stribeck.core.standin.outside import OUTSIDE
@@ -162,6 +163,7 @@ def run_case(case: dict) -> dict:
         "seed": case["seed"],
         "top_effect": doc["top_effect"],
         "found": doc["found"],
+        "alike": {g["found"]: [m["name"] for m in g["alike"]] for g in doc["inseparable"]},
         "heldout_shrink": {n: by_name[n]["heldout_shrink"] for n in truth if n in by_name},
         "unexplained": doc["gap"]["unexplained"],
         "outside_catalogue": doc["outside_catalogue"],
@@ -206,10 +208,14 @@ def _nominal_errors(nulls: list[dict]) -> dict:
 
 
 def _case_counts(r: dict) -> dict:
-    """A case's known effects against those found: hits, misses and false finds."""
+    """A case's known effects against those found: hits, misses and false finds; ``named``: the
+    hits and the known effects the diagnosis said it cannot tell from a found one."""
     known = [n for n in r["truth"] if n in CATALOGUE]
     found = r["found"] or []
-    return {"known": len(known), "hits": len(set(known) & set(found)), "false": len(set(found) - set(known))}
+    alike = {m for ms in (r.get("alike") or {}).values() for m in ms}
+    named = set(known) & (set(found) | alike)
+    return {"known": len(known), "hits": len(set(known) & set(found)), "false": len(set(found) - set(known)),
+            "named": len(named)}  # fmt: skip
 
 
 def _verdict_right(r: dict) -> bool:
@@ -232,10 +238,12 @@ def _many_summary(results: list[dict]) -> dict:
         out[key] = {
             "cases": len(rs),
             "recall": hits / known if known else None,
+            "recall_with_alike": sum(x["named"] for x in c) / known if known else None,
             "precision": hits / (hits + false) if hits + false else None,
             "median_explained_share": float(np.median([r["explained_share"] for r in rs])),
             "verdict_right_rate": float(np.mean([_verdict_right(r) for r in rs])),
             "found_of_known": [f"{x['hits']}/{x['known']}" for x in c],
+            "named_of_known": [f"{x['named']}/{x['known']}" for x in c],
             "min_found": min(x["hits"] for x in c),
             "median_elapsed_s": float(np.median([r["elapsed_s"] for r in rs])),
             "false_finds": false,
@@ -290,9 +298,7 @@ def summarize(results: list[dict]) -> dict:
 def gap_benchmark(
     seed: int = 1, cases: int = 2, progress: bool = True, probe: str = "gap-probe", kinds=GAP_CASE_KINDS
 ) -> dict:
-    import torch
-
-    torch.set_num_threads(1)  # many small fits: threads only contend
+    one_math_thread()  # many small fits: threads only contend
     todo = plan(seed, cases, probe=probe, kinds=kinds)
     results = []
     for case in tqdm(todo, desc="gap-benchmark", unit="case", disable=not progress):
@@ -339,6 +345,11 @@ def _many_lines(d: dict) -> list[str]:
             lines.append(f"    known found {rates[0]}, outside flagged {rates[1]}")
         else:
             lines.append(f"    found of known: {' '.join(g['found_of_known'])}; false finds {g['false_finds']}")
+            if g.get("named_of_known") and g["named_of_known"] != g["found_of_known"]:
+                lines.append(
+                    f"    with those not told apart from a found one: {' '.join(g['named_of_known'])}"
+                    f" (recall {_num(g.get('recall_with_alike'))})"
+                )
     return lines
 
 

@@ -4,10 +4,11 @@ effect causes it, and how much of the gap closes once it is added.
 :func:`diagnose` is a pipeline of steps, each a function from data to data in its module and
 testable alone: prepare the recording (:mod:`.data`), re-identify the nominal model and fit the
 candidates (:mod:`.scoring`, :mod:`.candidates`), measure what they remove on a null recording
-and score them against it (:mod:`.scoring`), select the effects found (:mod:`.selection`),
-check the refit and fit the remainder (:func:`refit_check`, :func:`remainder_of`), give the
-verdict (:mod:`.verdict`), locate the gap (:mod:`.locate`) and check the closed loop
-(:mod:`.closedloop`). It returns a :class:`~.result.Diagnosis`.
+and score them against it (:mod:`.scoring`), select the effects found (:mod:`.selection`), name
+those the recording cannot tell from them (:mod:`.groups`), check the refit and fit the
+remainder (:func:`refit_check`, :func:`remainder_of`), give the verdict (:mod:`.verdict`),
+locate the gap (:mod:`.locate`) and check the closed loop (:mod:`.closedloop`). It returns a
+:class:`~.result.Diagnosis`.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 from stribeck.core.diagnosis import locate
 from stribeck.core.diagnosis.closedloop import closed_loop_check, found_entries, nominal_with
 from stribeck.core.diagnosis.data import METRIC_LOWPASS_HZ, Recording, metric_residual, ms, prepare
+from stribeck.core.diagnosis.groups import alike
 from stribeck.core.diagnosis.limits import Limits
 from stribeck.core.diagnosis.nominal import DATASHEET, J_PRIME, gap_ms
 from stribeck.core.diagnosis.remainder import fit_remainder
@@ -188,11 +190,12 @@ def diagnose(
     ranking = rank(rec, base, cands, floor)
     sel = select(rec, base, cands, ranking, floor, device, limits)
     u_after = sel.u_after(base)
+    groups = alike(rec, base, ranking, sel.names)
     say(0.75, "checking the refit and fitting the remainder")
     check = refit_check(rec, base, cands, sel, floor)
     rem = remainder_of(rec, sel, check, u_after, floor)
     verd = verdict(sel.names, base.gap_nominal, gap_ms(rec, u_after), floor.gap, check.plausibility, rem,
-                   check.held["shrink"])  # fmt: skip
+                   check.held["shrink"], groups)  # fmt: skip
     say(0.8, "locating the gap")
     where = locate.locations(rec, metric_residual(rec, rec.u - base.u_nominal))
     where_after = locate.locations(rec, metric_residual(rec, rec.u - u_after))
@@ -209,6 +212,7 @@ def diagnose(
         second_effect_candidates=sel.second_tried,
         found=tuple(sel.names),
         found_effects=found_entries(sel.found, lambda u: base.shrink(rec, u)),
+        inseparable=groups,
         effects=effects,
         gap=gap,
         locations=where["top"],

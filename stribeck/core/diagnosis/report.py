@@ -46,6 +46,9 @@ def format_diagnosis(d: dict) -> str:
     if d["not_excited"]:
         lines += ["", "not revealed by this recording:"]
         lines += [f"  {x['name']}: {x['why']}" for x in d["not_excited"]]
+    if d.get("inseparable"):
+        lines += ["", "not told apart on this recording:"]
+        lines += [f"  {g['reason']}" for g in d["inseparable"]]
     cl = d.get("closed_loop")
     if cl:
         lines += [
@@ -295,8 +298,18 @@ def _sections(doc: dict) -> list[tuple[str, str]]:
         ("Ranking of the candidate effects", _table([_params(e) for e in doc.get("effects") or []], cols)),
         ("Where the gap lies (top locations)", _table(doc.get("locations") or [], ["kind", "where", "share"])),
         ("Not revealed by this recording", _table(doc.get("not_excited") or [], ["name", "why"])),
+        ("Not told apart on this recording", _table(_alike_rows(doc), ["found", "alike", "r", "alone_shrink"])),
         ("Nominal model: datasheet and refit", _table(nominal, ["", *(n.get("refit") or {})])),
         ("Closed loop", _kv(doc.get("closed_loop")) if doc.get("closed_loop") else "<p>no protocol: not checked</p>"),
+    ]
+
+
+def _alike_rows(doc: dict) -> list[dict]:
+    """A row per candidate the recording cannot tell from a found effect (the JSON's inseparable)."""
+    return [
+        {"found": g["found"], "alike": m["name"], "r": m["r"], "alone_shrink": m["heldout_shrink"]}
+        for g in doc.get("inseparable") or []
+        for m in g["alike"]
     ]
 
 

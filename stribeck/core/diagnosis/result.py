@@ -73,6 +73,8 @@ class Diagnosis:
     """... each with its fitted parameters, the gap's shrink once it is added and the catalogue
     effect it stands for: what the verdict, the report, the panel's "Apply found effects" and
     "Compensate" all read"""
+    inseparable: list[dict]
+    """per found effect, the candidates this recording cannot tell from it (:func:`~.groups.alike`)"""
     effects: list[dict]
     """every candidate fitted, significant ones first, by score"""
     gap: dict
@@ -124,6 +126,7 @@ class Diagnosis:
                 "top_effect": self.top_effect,
                 "found": list(self.found),
                 "found_effects": self.found_effects,
+                "inseparable": self.inseparable,
                 "effects": self.effects,
                 "gap": self.gap,
                 "locations": self.locations,

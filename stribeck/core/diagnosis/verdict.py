@@ -172,10 +172,19 @@ def _moved_text(m: dict) -> str:
 
 
 def verdict(
-    found: list[str], ms_nom: float, ms_after: float, floor: float | None, plaus: dict, rem: dict, held_shrink=None
+    found: list[str],
+    ms_nom: float,
+    ms_after: float,
+    floor: float | None,
+    plaus: dict,
+    rem: dict,
+    held_shrink=None,
+    groups=(),
 ) -> dict:
     """The verdict's fields and its sentence (see the module docstring); ``held_shrink``: each
-    candidate's ``heldout_shrink_held`` (:func:`held_scores`)."""
+    candidate's ``heldout_shrink_held`` (:func:`held_scores`); ``groups``: what the recording
+    cannot tell from the found effects (:func:`~.groups.alike`), said after them."""
+    from stribeck.core.diagnosis.groups import alike_text
     from stribeck.core.diagnosis.remainder import describe
 
     share = 1.0 - ms_after / ms_nom if ms_nom > 0 else 0.0
@@ -200,12 +209,12 @@ def verdict(
             f" {best_held[1]:.0%} of its gap"
         )
     if outside and found:  # a known effect beside an unknown one: both said
-        text = f"explained in part by {' + '.join(found)} ({share:.0%}); the rest is not in the catalogue: "
-        text += describe(rem)
+        text = f"explained in part by {' + '.join(found)} ({share:.0%}){alike_text(groups)}; the rest is not"
+        text += f" in the catalogue: {describe(rem)}"
     elif outside:
         text = f"not in the catalogue: the remainder is {describe(rem)}"
     elif found:
-        text = f"explained by {' + '.join(found)} ({share:.0%})"
+        text = f"explained by {' + '.join(found)} ({share:.0%}){alike_text(groups)}"
     else:
         text = "no gap beyond the noise floor: the re-identified nominal model explains the recording"
     return {

@@ -20,6 +20,7 @@ from functools import cache
 import numpy as np
 
 from stribeck.core.params import GAIN_SETS, NOMINAL_RIG, TRIP_LIMITS
+from stribeck.core.proc import one_math_thread
 from stribeck.core.sweep.spec import Point, SweepSpec
 
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
@@ -51,8 +52,10 @@ def environ(values: dict[str, str]):
 
 
 def pin_threads(torch_too: bool = True) -> None:
-    """torch and numba at one thread in this process (idempotent)."""
+    """BLAS, OpenMP, torch and numba at one thread in this process (idempotent)."""
     import numba
+
+    one_math_thread()
 
     if numba.get_num_threads() != 1:
         numba.set_num_threads(1)

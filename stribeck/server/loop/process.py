@@ -35,7 +35,7 @@ from collections import deque
 from pathlib import Path
 
 from stribeck.core.params import NOMINAL_RIG
-from stribeck.core.proc import die_with_parent
+from stribeck.core.proc import die_with_parent, one_math_thread
 from stribeck.core.trace import Trace
 from stribeck.server.commands import CommandError
 from stribeck.server.hub import Hub
@@ -56,7 +56,6 @@ from stribeck.server.realtime import (
     RT_PRIORITY_HELPERS,
     freeze_after_full_collections,
     name_thread,
-    one_math_thread,
     set_realtime,
 )
 from stribeck.server.state import LoopState

@@ -20,7 +20,7 @@ import numpy as np
 
 from stribeck.core.diagnosis.result import Series
 from stribeck.core.errors import DataError, StribeckError
-from stribeck.core.proc import die_with_parent
+from stribeck.core.proc import die_with_parent, one_math_thread
 from stribeck.server.messages import (
     DiagnosisDone,
     DiagnosisFailed,
@@ -30,7 +30,6 @@ from stribeck.server.messages import (
     DiagnosisRequest,
     PlotSeries,
 )
-from stribeck.server.realtime import one_math_thread
 
 WORKER_NICE = 10
 """the diagnosis process's nice value: it yields the CPU to the loop and the web threads"""

@@ -109,7 +109,15 @@ def where_html(doc: dict) -> str:
 
 
 def missing_md(doc: dict) -> str:
+    """What this recording cannot say: the effects it does not excite, and those it cannot tell
+    from a found one."""
     missing = doc.get("not_excited") or []
-    if not missing:
-        return "every catalogued effect is excited by this recording"
-    return "**Not revealed by this recording**\n\n" + "\n".join(f"- {md(x['name'])}: {md(x['why'])}" for x in missing)
+    text = "every catalogued effect is excited by this recording"
+    if missing:
+        text = "**Not revealed by this recording**\n\n" + "\n".join(
+            f"- {md(x['name'])}: {md(x['why'])}" for x in missing
+        )
+    groups = doc.get("inseparable") or []
+    if groups:
+        text += "\n\n**Not told apart on this recording**\n\n" + "\n".join(f"- {md(g['reason'])}" for g in groups)
+    return text

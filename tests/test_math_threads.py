@@ -1,4 +1,4 @@
-"""The server's run-time settings that keep the loop's time."""
+"""One math thread per process, where the server, the sweeps and the benchmark ask for it."""
 
 import json
 import os
@@ -16,7 +16,7 @@ def counts(_=None):
 
 if __name__ == "__main__":
     before = counts()
-    from stribeck.server.realtime import one_math_thread
+    from stribeck.core.proc import one_math_thread
     one_math_thread()
     with mp.get_context("spawn").Pool(1) as pool:
         child = pool.apply(counts)
