@@ -11,6 +11,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from exportcheck import check_mat, check_mf4
 from mcapcheck import check_structure
 from serverutil import app_of, running_server, wait_state
 
@@ -160,6 +161,12 @@ def test_recordings_api_download_csv_delete(srv):
     for k in rec.trace.signals:
         assert np.allclose(back[k], rec.trace[k], rtol=1e-9, atol=1e-12), k
     assert back.meta["source"] == "sim"
+    for fmt, check in (("mf4", check_mf4), ("mat", check_mat)):  # a capture's parameter changes and metadata
+        r = httpx.get(f"{base}/api/recordings/{c['recording']}?format={fmt}")
+        assert r.status_code == 200 and r.headers["content-disposition"].endswith(f'.{fmt}"')
+        (folder.parent / f"x.{fmt}").write_bytes(r.content)
+        check(folder.parent / f"x.{fmt}", rec)
+    assert httpx.get(f"{base}/api/recordings/{c['recording']}?format=xlsx").status_code == 422
     assert httpx.delete(f"{base}/api/recordings/{c['recording']}").status_code == 200
     assert not (folder / c["recording"]).exists()
 
@@ -195,8 +202,9 @@ def test_foreign_and_truncated_files_get_clear_errors(srv):
     listing = {e["name"]: e for e in httpx.get(f"{base}/api/recordings").json()}
     assert "error" in listing["foreign.mcap"] and "error" in listing["cut.mcap"]
     for name in ("foreign.mcap", "cut.mcap"):
-        r = httpx.get(f"{base}/api/recordings/{name}?format=csv")
-        assert r.status_code == 422 and r.json()["detail"]
+        for fmt in ("csv", "mf4", "mat"):
+            r = httpx.get(f"{base}/api/recordings/{name}?format={fmt}")
+            assert r.status_code == 422 and r.json()["detail"], (name, fmt)
     assert httpx.get(f"{base}/api/state").json()["error"] is None
 
 

@@ -122,12 +122,20 @@ def test_capture_from_the_page_downloads_and_views(browser, served):
     saved = tmp / "downloaded.mcap"
     dl.value.save_as(saved)
     assert dl.value.suggested_filename == name
+    from exportcheck import check_mat, check_mf4
     from mcapcheck import check_structure
 
     from stribeck.core.recording.mcap_read import read_recording
 
     check_structure(saved)
-    assert len(read_recording(saved).trace) == 5000
+    rec = read_recording(saved)
+    assert len(rec.trace) == 5000
+    for fmt, label, check in (("mf4", "MF4 (ASAM MDF 4)", check_mf4), ("mat", "MAT (MATLAB)", check_mat)):
+        with page.expect_download(timeout=T) as dl:
+            page.get_by_role("button", name=f"Download {label}").click()
+        assert dl.value.suggested_filename == f"{name[:-5]}.{fmt}"
+        dl.value.save_as(tmp / f"downloaded.{fmt}")
+        check(tmp / f"downloaded.{fmt}", rec)
     page.get_by_role("button", name="Open in viewer").click()
     page.get_by_text("recording viewer").wait_for(timeout=T)
     page.close()

@@ -12,7 +12,7 @@ from stribeck.cli.instruments import cmd_bench, cmd_bench_capture, cmd_bench_ser
 from stribeck.cli.recordings import cmd_record, cmd_trace
 from stribeck.cli.serve import cmd_serve
 from stribeck.cli.sweeps import cmd_sweep, cmd_sweep_plot
-from stribeck.core.names import GAP_CASE_KINDS, PROTOCOLS
+from stribeck.core.names import EXPORT_FORMATS, GAP_CASE_KINDS, PROTOCOLS
 
 INSTRUMENTS = ("bench", "bench-sweep", "bench-capture", "bench-server", "soak")
 """the benchmark and soak commands (stribeck.bench): listed apart in --help"""
@@ -219,11 +219,12 @@ def _serve_commands(add) -> None:
         default="process",
         help="the loop in a process of its own (default: its own interpreter lock) or a thread of the server's",
     )
-    s = add("trace", cmd_trace, "what a recording holds (info) or convert it (export --csv)")
+    s = add("trace", cmd_trace, "what a recording holds (info) or convert it (export --format csv|mf4|mat)")
     s.add_argument("action", choices=("info", "export"), help="info: what the recording holds; export: convert it")
     s.add_argument("file", help="an MCAP recording")
-    s.add_argument("--csv", action="store_true", help="export as the interchange CSV")
-    s.add_argument("--out", help="output file (default: FILE with .csv)")
+    s.add_argument("--format", choices=EXPORT_FORMATS, help="export as the interchange CSV, ASAM MDF 4 or MATLAB .mat")
+    s.add_argument("--csv", action="store_true", help="the same as --format csv")
+    s.add_argument("--out", help="output file (default: FILE with the format's suffix)")
 
 
 def _server_instruments(add) -> None:

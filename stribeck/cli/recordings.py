@@ -1,5 +1,5 @@
 """Recordings: ``record`` (a protocol run headless, written as the rig's logger writes it) and
-``trace`` (what an MCAP recording holds, or the recording as the interchange CSV)."""
+``trace`` (what an MCAP recording holds, or the recording as CSV, MF4 or MAT)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from pathlib import Path
 
 from stribeck.cli.common import emit, standin
 from stribeck.core.errors import StribeckError
+from stribeck.core.names import EXPORT_FORMATS
 
 
 def cmd_record(args) -> None:
@@ -29,8 +30,8 @@ def cmd_record(args) -> None:
 
 
 def cmd_trace(args) -> None:
-    from stribeck.core.recording.csv_io import write_csv
-    from stribeck.core.recording.mcap_read import csv_meta, info, read_recording
+    from stribeck.core.recording.export import export_recording
+    from stribeck.core.recording.mcap_read import info
 
     if args.action == "info":
         d = info(args.file)
@@ -43,9 +44,9 @@ def cmd_trace(args) -> None:
         lines += [f"  {t['topic']:12} {t['schema'] or '-':24} {t['messages']:>9} messages" for t in d["topics"]]
         emit(args, d, "\n".join(lines))
         return
-    if not args.csv:
-        raise StribeckError("trace export needs --csv (the one export format so far)")
-    rec = read_recording(args.file)
-    out = Path(args.out) if args.out else Path(args.file).with_suffix(".csv")
-    write_csv(rec.trace, out, csv_meta(rec))
-    emit(args, {"csv": str(out), "samples": len(rec.trace)}, f"wrote {len(rec.trace)} samples to {out}")
+    fmt = "csv" if args.csv else args.format
+    if fmt is None:
+        raise StribeckError(f"trace export needs --format ({', '.join(EXPORT_FORMATS)})")
+    out = Path(args.out) if args.out else Path(args.file).with_suffix(f".{fmt}")
+    n = export_recording(Path(args.file), out, fmt)
+    emit(args, {fmt: str(out), "format": fmt, "samples": n}, f"wrote {n} samples to {out}")

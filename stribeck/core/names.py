@@ -25,6 +25,8 @@ PROTOCOLS = ("gap-probe", "gap-probe-slow", "tracking", "identify")
 """the standard recordings: RIG.md's three and the project's ``gap-probe-slow``
 (:mod:`stribeck.core.experiments.protocols`)"""
 REFERENCES = ("paper", "sine", "constant", "step")
+EXPORT_FORMATS = ("csv", "mf4", "mat")
+"""what a recording exports to: the interchange CSV, ASAM MDF 4, MATLAB level-5 .mat"""
 GAP_CASE_KINDS = ("null", "single", "pair", "outside", "many", "mixed", "scenario")
 """the gap benchmark's case kinds (:mod:`stribeck.core.diagnosis.benchmark`)"""
 GAIN_SET_NAMES = {"sim": "paper-sim", "exp": "paper-exp"}

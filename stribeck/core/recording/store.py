@@ -103,8 +103,8 @@ class Store:
     def delete(self, name: str) -> None:
         self.path(name).unlink()
 
-    def csv(self, name: str) -> bytes:
-        """The recording ``name`` as the interchange CSV (DataError if it does not read)."""
-        from stribeck.core.recording.view import csv_bytes
+    def export(self, name: str, fmt: str) -> bytes:
+        """The recording ``name`` as a file of ``fmt`` (EXPORT_FORMATS; DataError if it does not read)."""
+        from stribeck.core.recording.export import export_bytes
 
-        return csv_bytes(self.path(name))
+        return export_bytes(self.path(name), fmt)

@@ -10,15 +10,13 @@ of the same reference overlay in phase.
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from stribeck.core.experiments.track import cycle_rms_from
-from stribeck.core.recording.csv_io import write_csv
-from stribeck.core.recording.mcap_read import csv_meta, read_recording
+from stribeck.core.recording.mcap_read import read_recording
 from stribeck.core.recording.names import METADATA_RECORDING
 from stribeck.core.reference import PAPER_REFERENCE
 
@@ -90,11 +88,3 @@ def view(paths: list[Path]) -> dict:
         "series": series,
         "rows": [{k: v for k, v in r.items() if k not in ("t", "signal")} for r in rows],
     }
-
-
-def csv_bytes(path: Path) -> bytes:
-    """A recording as the interchange CSV."""
-    rec = read_recording(path)
-    buf = io.StringIO()
-    write_csv(rec.trace, buf, csv_meta(rec))
-    return buf.getvalue().encode()

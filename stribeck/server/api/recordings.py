@@ -5,9 +5,11 @@ from __future__ import annotations
 import asyncio
 
 from fastapi import APIRouter, HTTPException, Query, UploadFile
-from fastapi.responses import FileResponse, PlainTextResponse
+from fastapi.responses import FileResponse, Response
 
 from stribeck.core.errors import DataError
+from stribeck.core.names import EXPORT_FORMATS
+from stribeck.core.recording.export import MEDIA_TYPES
 from stribeck.core.recording.mcap_read import info as recording_info
 from stribeck.server.api.deps import AUTH, Ctx, ServerContext
 
@@ -39,19 +41,24 @@ async def list_recordings(ctx: Ctx) -> list[dict]:
     return out
 
 
-@router.get("/api/recordings/{name}", summary="Download a recording (MCAP), or ?format=csv for the interchange CSV")
-async def get_recording(ctx: Ctx, name: str, format: str = Query("mcap", pattern="^(mcap|csv)$")):
+@router.get(
+    "/api/recordings/{name}",
+    summary="Download a recording (MCAP), or ?format=csv|mf4|mat for the interchange CSV, ASAM MDF 4 or MATLAB .mat",
+)
+async def get_recording(
+    ctx: Ctx, name: str, format: str = Query("mcap", pattern=f"^(mcap|{'|'.join(EXPORT_FORMATS)})$")
+):
     path = ctx.recording_path(name)
     if format == "mcap":
         return FileResponse(path, media_type="application/octet-stream", filename=name)
     try:
-        data = await asyncio.to_thread(ctx.store.csv, name)
+        data = await asyncio.to_thread(ctx.store.export, name, format)
     except DataError as exc:
         raise HTTPException(422, str(exc)) from None
-    return PlainTextResponse(
+    return Response(
         data,
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="{name[:-5]}.csv"'},
+        media_type=MEDIA_TYPES[format],
+        headers={"Content-Disposition": f'attachment; filename="{name[:-5]}.{format}"'},
     )
 
 

@@ -10,8 +10,8 @@ from pydantic import ValidationError
 
 from stribeck.core.errors import DataError
 from stribeck.core.names import CAPTURE_SIGNALS, MODES
+from stribeck.core.recording.export import export_bytes
 from stribeck.core.recording.store import Store
-from stribeck.core.recording.view import csv_bytes
 from stribeck.core.recording.view import view as view_recordings
 from stribeck.server import commands as cm
 from stribeck.server.state import LoopState
@@ -96,8 +96,9 @@ class TraceTab:
         self.rec_list = gui.add_dropdown("Recording", (NONE,), initial_value=NONE)
         self.rec_other = gui.add_dropdown("Overlay with", (NONE,), initial_value=NONE)
         gui.add_button("Refresh list").on_click(lambda e: self.ctx.recordings_changed())
-        gui.add_button("Download MCAP").on_click(lambda e: self._download(e.client, csv=False))
-        gui.add_button("Download CSV").on_click(lambda e: self._download(e.client, csv=True))
+        gui.add_button("Download MCAP").on_click(lambda e: self._download(e.client, "mcap"))
+        for fmt, label in (("csv", "CSV"), ("mf4", "MF4 (ASAM MDF 4)"), ("mat", "MAT (MATLAB)")):
+            gui.add_button(f"Download {label}").on_click(lambda e, fmt=fmt: self._download(e.client, fmt))
         gui.add_button("Open in viewer").on_click(self._on_view)
         gui.add_button("Delete", color="red").on_click(self._on_delete)
         z = np.zeros(2)
@@ -131,19 +132,20 @@ class TraceTab:
             self.ctx.notify(client, "Recordings", "choose a recording first", error=False)
             return None
 
-    def _download(self, client, csv: bool) -> None:
+    def _download(self, client, fmt: str) -> None:
+        """The chosen recording as it is (mcap) or converted (EXPORT_FORMATS)."""
         path = self._selected(client, self.rec_list.value)
         if path is None or client is None:
             return
-        if not csv:
+        if fmt == "mcap":
             client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
             return
         try:
-            data = self.ctx.offload(csv_bytes, path)
+            data = self.ctx.offload(export_bytes, path, fmt)
         except DataError as exc:
             self.ctx.notify(client, "Recordings", str(exc))
             return
-        client.send_file_download(path.name[:-5] + ".csv", data, save_immediately=True)
+        client.send_file_download(f"{path.name[:-5]}.{fmt}", data, save_immediately=True)
 
     def _on_delete(self, e) -> None:
         path = self._selected(e.client, self.rec_list.value)

@@ -1,0 +1,75 @@
+"""Recordings exported as MF4 and MAT: every sample, unit, time base and the metadata, read back
+by other readers; a recording that does not read exports nothing."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from exportcheck import check_mat, check_mf4
+
+from stribeck.core.errors import DataError
+from stribeck.core.names import SIGNAL_UNITS
+from stribeck.core.recording.export import export_recording
+from stribeck.core.recording.mcap_read import read_recording
+from stribeck.core.recording.record import write_recording
+from stribeck.core.trace import Trace
+
+ROOT = Path(__file__).resolve().parents[1]
+GOLDEN = ROOT / "tests" / "data" / "golden.mcap"
+
+
+def _every_signal(tmp_path) -> Path:
+    """A recording of every logged signal, 2 s at 1 kHz, values that no rounding keeps."""
+    rng = np.random.default_rng(5)
+    t = np.arange(2000) / 1000.0
+    cols = {k: rng.normal(size=t.size) * 10.0 ** rng.integers(-6, 3) for k in SIGNAL_UNITS if k != "t"}
+    return write_recording(Trace({"t": t, **cols}, {"source": "sim", "protocol": "tracking"}), tmp_path / "all.mcap")
+
+
+@pytest.mark.parametrize("fmt, check", [("mf4", check_mf4), ("mat", check_mat)])
+def test_an_export_holds_what_the_recording_holds(tmp_path, fmt, check):
+    for src in (GOLDEN, _every_signal(tmp_path)):  # a capture's parameter change and event; every signal
+        out = tmp_path / f"{src.stem}.{fmt}"
+        n = export_recording(src, out, fmt)
+        rec = read_recording(src)
+        assert n == len(rec.trace)
+        check(out, rec)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["all.mcap", f"golden.{fmt}", f"all.{fmt}"])
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mf4", "mat"])
+def test_a_recording_that_does_not_read_exports_nothing(tmp_path, fmt):
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(GOLDEN.read_bytes()[:2000])
+    out = tmp_path / f"cut.{fmt}"
+    with pytest.raises(DataError, match="not a readable MCAP"):
+        export_recording(cut, out, fmt)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]  # no file, no part of one
+    p = subprocess.run(
+        [sys.executable, "-m", "stribeck.cli", "trace", "export", str(cut), "--format", fmt],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 2 and "Traceback" not in p.stderr and "not a readable MCAP" in p.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]
+
+
+def test_the_command_line_exports_each_format(tmp_path):
+    for fmt in ("mf4", "mat"):
+        out = tmp_path / f"g.{fmt}"
+        p = subprocess.run(
+            [sys.executable, "-m", "stribeck.cli", "trace", "export", str(GOLDEN), "--format", fmt, "--out", str(out)],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+        )
+        assert p.returncode == 0 and f"wrote 100 samples to {out}" in p.stdout, p.stderr[-400:]
+        (check_mf4 if fmt == "mf4" else check_mat)(out, read_recording(GOLDEN))
+    p = subprocess.run([sys.executable, "-m", "stribeck.cli", "trace", "export", str(GOLDEN)], cwd=ROOT,
+                       capture_output=True, text=True)  # fmt: skip
+    assert p.returncode == 2 and "needs --format (csv, mf4, mat)" in p.stderr
