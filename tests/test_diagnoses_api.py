@@ -137,10 +137,15 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
     # or the recording itself, uploaded to the job: kept in the folder under a safe name
     r = httpx.post(f"{base}/api/diagnoses", files={"file": ("probe (2).csv", data, "text/csv")})
     assert r.status_code == 202 and r.json()["recording"] == "probe2.csv", r.text
+    for fmt in ("mf4", "mat"):  # the same recording as the other tools keep it
+        r = httpx.post(f"{base}/api/recordings", files={"file": (f"run.{fmt}", _exported(cogging_csv, fmt), "x")})
+        assert r.status_code == 201 and r.json()["name"] == f"run.{fmt}", r.text
     folder = tmp_path / "recordings"
     before = sorted(p.name for p in folder.iterdir())
     for name, body in (
         ("foreign.mcap", b"\x89PNG\r\n\x1a\n not a recording"),
+        ("foreign.mf4", b"\x89PNG\r\n\x1a\n not a recording"),
+        ("foreign.mat", b"MATLAB 5.0 MAT-file, cut"),
         ("cut.csv", data[: len(data) // 3].rsplit(b",", 1)[0]),
         ("notes.txt", b"t,u\n"),
         ("empty.csv", b""),
@@ -155,6 +160,16 @@ def test_uploads_are_kept_checked_or_refused_whole(srv, cogging_csv, tmp_path):
     for header in (f"Content-Length: {UPLOAD_BODY_BYTES + 1}", "Transfer-Encoding: chunked"):
         assert _answer_to_big_upload(host, port, header, UPLOAD_BODY_BYTES).startswith(b"HTTP/1.1 413"), header
     assert sorted(p.name for p in folder.iterdir()) == before
+
+
+def _exported(csv: Path, fmt: str) -> bytes:
+    """The interchange CSV ``csv`` as an MF4 or MAT file, by way of an MCAP recording."""
+    from stribeck.core.recording.csv_io import read_csv
+    from stribeck.core.recording.export import export_bytes
+    from stribeck.core.recording.record import write_recording
+
+    mcap = write_recording(read_csv(csv), csv.with_name(f"{csv.stem}-{fmt}.mcap"))
+    return export_bytes(mcap, fmt)
 
 
 def _answer_to_big_upload(host: str, port: int, header: str, limit: int) -> bytes:

@@ -73,3 +73,45 @@ def test_the_command_line_exports_each_format(tmp_path):
     p = subprocess.run([sys.executable, "-m", "stribeck.cli", "trace", "export", str(GOLDEN)], cwd=ROOT,
                        capture_output=True, text=True)  # fmt: skip
     assert p.returncode == 2 and "needs --format (csv, mf4, mat)" in p.stderr
+
+
+@pytest.mark.slow
+def test_a_diagnosis_of_an_export_is_that_of_its_recording(tmp_path):
+    """MF4 and MAT carry what the diagnosis reads, the protocol too: the same document."""
+    from stribeck.core.diagnosis.data import load
+    from stribeck.core.diagnosis.pipeline import diagnose
+    from stribeck.core.recording.record import record
+    from stribeck.core.standin import Standin, make_effect
+
+    tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
+    src = write_recording(tr, tmp_path / "probe.mcap")
+    docs = {}
+    for fmt in ("mcap", "mf4", "mat"):
+        path = src
+        if fmt != "mcap":
+            export_recording(src, path := tmp_path / f"probe.{fmt}", fmt)
+        trace = load(path)
+        assert trace.meta == {"source": "stand-in", "protocol": "gap-probe"}, (fmt, trace.meta)
+        docs[fmt] = diagnose(trace, closed_loop=False).to_json()
+        docs[fmt].pop("elapsed_s")
+    assert docs["mcap"]["top_effect"] == "cogging"
+    assert docs["mf4"] == docs["mcap"] and docs["mat"] == docs["mcap"]
+
+
+def test_a_file_without_the_interchange_signals_is_refused_by_name(tmp_path):
+    from asammdf import MDF, Signal
+    from scipy.io import savemat
+
+    from stribeck.core.diagnosis.data import load
+
+    t = np.arange(6000) / 1000.0
+    mdf = MDF(version="4.10")
+    mdf.append([Signal(np.zeros_like(t), t, name="u", unit="A")])
+    mdf.save(tmp_path / "no_omega.mf4")
+    savemat(tmp_path / "no_u.mat", {"t": t, "omega": t})
+    (tmp_path / "foreign.mf4").write_bytes(b"\x89PNG\r\n\x1a\n not an MDF")
+    (tmp_path / "foreign.mat").write_bytes(b"MATLAB 5.0 MAT-file, cut")
+    for name, why in (("no_omega.mf4", "no omega signal"), ("no_u.mat", "no u signal"),
+                      ("foreign.mf4", "not a readable MF4"), ("foreign.mat", "not a readable MAT")):  # fmt: skip
+        with pytest.raises(DataError, match=why):
+            load(tmp_path / name)

@@ -242,7 +242,7 @@ def _upload(page, tmp, data: bytes) -> None:
     until(lambda: chosen.input_value() == "cogging.csv", what="the recording in the dropdown")
     upload = page.locator("input[type=file]")
     upload.set_input_files(files=[{"name": "notes.txt", "mimeType": "text/plain", "buffer": b"t,u\n"}])
-    page.get_by_text("only .csv and .mcap files can be uploaded").first.wait_for(timeout=T)
+    page.get_by_text("only .csv, .mcap, .mf4, .mat files can be uploaded").first.wait_for(timeout=T)
     upload.set_input_files(files=[{"name": "gap probe.csv", "mimeType": "text/csv", "buffer": data}])
     until(lambda: chosen.input_value() == "gapprobe.csv", what="the upload to be saved and selected")
     assert (tmp / "recordings" / "gapprobe.csv").read_bytes() == data

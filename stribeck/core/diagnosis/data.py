@@ -1,5 +1,5 @@
-"""A recording as the diagnosis reads it: loaded (interchange CSV or MCAP), checked, brought
-to 1 kHz by interval means, with the derived signals every step uses.
+"""A recording as the diagnosis reads it: loaded (interchange CSV, MCAP, MF4 or MAT), checked,
+brought to 1 kHz by interval means, with the derived signals every step uses.
 
 Everything here is pure apart from :func:`load`, which reads a file.
 """
@@ -45,10 +45,15 @@ SEGMENT_S = 1.0
 
 
 def load(path: str | Path) -> Trace:
-    """An interchange CSV or one of the project's MCAP recordings, by suffix."""
+    """An interchange CSV, one of the project's MCAP recordings, or an MF4 or MAT file of the
+    interchange signals, by suffix."""
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: no such file")
+    if path.suffix.lower() in (".mf4", ".mat"):
+        from stribeck.core.recording.interchange_read import read_mat, read_mf4
+
+        return (read_mf4 if path.suffix.lower() == ".mf4" else read_mat)(path)
     if path.suffix.lower() == ".mcap":
         from stribeck.core.recording.mcap_read import csv_meta, read_recording
 

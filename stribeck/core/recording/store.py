@@ -14,8 +14,8 @@ from stribeck.core.errors import DataError
 
 RECORDING_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,150}\.mcap$")
 """a capture's MCAP file"""
-DIAGNOSABLE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,150}\.(mcap|csv)$")
-"""what the diagnosis reads from the folder: recordings and interchange CSVs"""
+DIAGNOSABLE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,150}\.(mcap|csv|mf4|mat)$")
+"""what the diagnosis reads from the folder: recordings, interchange CSVs, MF4 and MAT files"""
 
 
 UPLOAD_MAX_BYTES = 50 * 1024 * 1024
@@ -26,15 +26,19 @@ class NotFoundError(DataError):
     """no such recording in the folder"""
 
 
+UPLOAD_SUFFIXES = ("csv", "mcap", "mf4", "mat")
+"""what can be uploaded: the interchange CSV, MCAP recordings, MF4 and MAT files of the interchange signals"""
+
+
 def safe_upload_name(name: str) -> str:
-    """The name an uploaded CSV or MCAP file is saved under: no path separators, only
+    """The name an uploaded file (UPLOAD_SUFFIXES) is saved under: no path separators, only
     [A-Za-z0-9._-] (other characters dropped), its suffix; a ValueError says why not."""
     if not name or "/" in name or "\\" in name or "\0" in name:
         raise ValueError(f"{name!r}: a file name without path separators is needed")
     kept = re.sub(r"[^A-Za-z0-9._-]", "", name).lstrip("._-")
     stem, dot, suffix = kept.rpartition(".")
-    if not dot or suffix.lower() not in ("csv", "mcap") or not stem:
-        raise ValueError(f"{name!r}: only .csv and .mcap files can be uploaded")
+    if not dot or suffix.lower() not in UPLOAD_SUFFIXES or not stem:
+        raise ValueError(f"{name!r}: only {', '.join('.' + s for s in UPLOAD_SUFFIXES)} files can be uploaded")
     kept = f"{stem[:140]}.{suffix.lower()}"  # room for a -N suffix
     if not DIAGNOSABLE_NAME.match(kept):
         raise ValueError(f"{name!r}: not a usable file name")
@@ -79,7 +83,7 @@ class Store:
         tmp = self.folder / f".upload-{threading.get_ident()}-{time.monotonic_ns()}.{suffix}"
         try:
             tmp.write_bytes(data)
-            if suffix == "csv":
+            if suffix != "mcap":
                 from stribeck.core.diagnosis.data import load
 
                 load(tmp)  # refuse what the diagnosis could not read

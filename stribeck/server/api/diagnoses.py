@@ -59,7 +59,7 @@ async def recording_of(ctx: ServerContext, request: Request) -> str:
     dependencies=AUTH,
     status_code=202,
     summary="Diagnose a recording: JSON {'recording': NAME} of the recordings folder, or a multipart upload "
-    "(field 'file', CSV or MCAP, kept in the folder); returns the job (429 if 4 wait)",
+    "(field 'file', CSV, MCAP, MF4 or MAT, kept in the folder); returns the job (429 if 4 wait)",
     openapi_extra=SUBMIT_BODY,
 )
 async def post_diagnosis(ctx: Ctx, request: Request) -> dict:

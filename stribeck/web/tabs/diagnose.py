@@ -36,7 +36,9 @@ class DiagnoseTab:
         )
         self.diag_list = gui.add_dropdown("Diagnose recording", (NONE,), initial_value=NONE)
         gui.add_button("Refresh recordings").on_click(lambda e: ctx.recordings_changed())
-        upload = gui.add_upload_button("Upload CSV or MCAP", mime_type=".csv,.mcap,text/csv", hint="at most 50 MB")
+        upload = gui.add_upload_button(
+            "Upload CSV, MCAP, MF4 or MAT", mime_type=".csv,.mcap,.mf4,.mat,text/csv", hint="at most 50 MB"
+        )
         upload.on_upload(self._on_upload)
         gui.add_button("Run diagnosis").on_click(self._on_diagnose)
         self.bar = gui.add_progress_bar(0.0)
