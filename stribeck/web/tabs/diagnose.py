@@ -32,7 +32,7 @@ class DiagnoseTab:
         self.ctx, self.jobs, self.store = ctx, jobs, Store(ctx.recordings)
         gui.add_markdown(
             "Where does the simulation depart from a recording, and which unmodelled effect explains it? "
-            "Recordings (.mcap, .csv) from the recordings folder, or an uploaded one."
+            "Recordings (.mcap, .csv, .mf4, .mat) from the recordings folder, or an uploaded one."
         )
         self.diag_list = gui.add_dropdown("Diagnose recording", (NONE,), initial_value=NONE)
         gui.add_button("Refresh recordings").on_click(lambda e: ctx.recordings_changed())
