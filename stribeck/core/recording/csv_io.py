@@ -15,6 +15,8 @@ from stribeck.core.errors import DataError
 from stribeck.core.trace import Trace
 
 COLUMNS = ("t", "u", "omega", "theta", "x", "i", "omega_ref")
+ROWS_AT_ONCE = 65_536
+"""rows formatted at a time by :func:`write_csv`"""
 
 
 def write_csv(trace: Trace, out, meta: dict | None = None) -> None:
@@ -26,8 +28,9 @@ def write_csv(trace: Trace, out, meta: dict | None = None) -> None:
         for k, v in (meta or {}).items():
             f.write(f"# {k}: {v if isinstance(v, str) else json.dumps(v)}\n")
         f.write(",".join(cols) + "\n")
-        data = np.column_stack([trace[c] for c in cols])
-        np.savetxt(f, data, delimiter=",", fmt="%.10g")
+        for a in range(0, len(trace), ROWS_AT_ONCE):  # a block at a time: a long recording stays on disk
+            data = np.column_stack([trace[c][a : a + ROWS_AT_ONCE] for c in cols])
+            np.savetxt(f, data, delimiter=",", fmt="%.10g")
     finally:
         if own:
             f.close()

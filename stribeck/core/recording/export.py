@@ -31,16 +31,19 @@ def export_recording(src: Path, out: Path, fmt: str) -> int:
     does not read."""
     if fmt not in WRITERS:
         raise ValueError(f"unknown export format {fmt!r}: one of {', '.join(EXPORT_FORMATS)}")
-    rec = read_recording(Path(src))
     # the format's own suffix last: asammdf and savemat would otherwise append theirs
     part = out.with_name(f".{out.name}.part.{fmt}")
-    try:
-        WRITERS[fmt](rec, part)
-        os.replace(part, out)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            part.unlink()
-    return len(rec.trace)
+    with tempfile.TemporaryDirectory(prefix="stribeck-spill-") as spill:
+        rec = read_recording(Path(src), spill_to=Path(spill))  # the signals on disk, not in memory
+        try:
+            WRITERS[fmt](rec, part)
+            os.replace(part, out)
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                part.unlink()
+        n = len(rec.trace)
+        del rec  # the memory maps, before their files go
+    return n
 
 
 def export_bytes(src: Path, fmt: str) -> bytes:

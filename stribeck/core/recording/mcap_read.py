@@ -126,27 +126,83 @@ def _decode_meta(m: dict[str, str]) -> dict:
     return out
 
 
-def read_recording(path: Path) -> Recording:
-    """Everything a recording holds; ``trace`` has the /rig/state signals on one time base."""
+class _Columns:
+    """The /rig/state samples gathered, signal by signal, in memory."""
+
+    def __init__(self) -> None:
+        self.cols: dict[str, list] = {}
+
+    def add(self, doc: dict) -> None:
+        for k, v in doc.items():
+            self.cols.setdefault(k, []).append(v)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v, dtype=float) for k, v in self.cols.items()}
+
+    def close(self) -> None:
+        pass
+
+
+SPILL_BLOCK = 65_536
+"""samples gathered before they are written out (:class:`_Spill`)"""
+
+
+class _Spill(_Columns):
+    """The /rig/state samples written to raw float64 files in ``folder`` every SPILL_BLOCK
+    samples and read back as memory maps: the memory taken stays a block's, however long the
+    recording."""
+
+    def __init__(self, folder: Path) -> None:
+        super().__init__()
+        self.folder, self.files = Path(folder), {}
+
+    def add(self, doc: dict) -> None:
+        super().add(doc)
+        if len(self.cols.get("t", ())) >= SPILL_BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        for k, v in self.cols.items():
+            if k not in self.files:  # numbered, not named: a foreign file's names reach no path
+                self.files[k] = open(self.folder / f"{len(self.files)}.f64", "wb")  # noqa: SIM115
+            np.asarray(v, dtype=float).tofile(self.files[k])
+        self.cols = {}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        self._flush()
+        self.close()
+        return {k: np.memmap(f.name, dtype=float, mode="r") if os.path.getsize(f.name) else np.zeros(0)
+                for k, f in self.files.items()}  # fmt: skip
+
+    def close(self) -> None:
+        for f in self.files.values():
+            f.close()
+
+
+def read_recording(path: Path, spill_to: Path | None = None) -> Recording:
+    """Everything a recording holds; ``trace`` has the /rig/state signals on one time base.
+    With ``spill_to`` (a folder the caller removes) the signals are memory maps of files there."""
     with _open(path) as f:
+        cols = _Columns() if spill_to is None else _Spill(spill_to)
         try:
             reader = make_reader(f, decoder_factories=[JsonDecoderFactory()])
-            cols: dict[str, list] = {}
             rec = Recording(Trace({}))
             for _, channel, _msg, doc in reader.iter_decoded_messages(log_time_order=True):
                 if channel.topic == TOPIC_STATE:
-                    for k, v in doc.items():
-                        cols.setdefault(k, []).append(v)
+                    cols.add(doc)
                 elif channel.topic == TOPIC_PARAMS:
                     rec.params.append(doc)
                 elif channel.topic == TOPIC_EVENTS:
                     rec.events.append(doc)
             rec.metadata = {m.name: _decode_meta(m.metadata) for m in reader.iter_metadata()}
             rec.attachments = {a.name: a.data for a in reader.iter_attachments()}
+            signals = cols.arrays()
         except READ_ERRORS as exc:
             raise DataError(f"{path} is not a readable MCAP recording: {exc}") from None
+        finally:
+            cols.close()
     rec.trace = Trace(
-        {k: np.asarray(v, dtype=float) for k, v in cols.items()},
+        signals,
         {"source": "stribeck", **_obj(rec.metadata.get(METADATA_RECORDING))},
     )
     return rec

@@ -50,15 +50,30 @@ def _table(mdf, rows: list[dict], fields: tuple[str, ...], topic: str) -> None:
     mdf.append(sigs, comment=topic)
 
 
-def write_mf4(rec: Recording, path: Path) -> None:
-    from asammdf import MDF, Signal
+BLOCK = 65_536
+"""samples appended to the signals' group at a time (asammdf keeps them in its own temporary file)"""
 
-    tr = rec.trace
+
+def _state(mdf, tr) -> None:
+    """The rig's signals as one channel group, appended a block at a time."""
+    from asammdf import Signal
+
+    names = [k for k in tr.signals if k != "t"]
+    t, units = tr["t"], tr.units
+    head = slice(0, BLOCK)
+    mdf.append([Signal(np.asarray(tr[k][head]), np.asarray(t[head]), name=k, unit=units[k]) for k in names],
+               comment=TOPIC_STATE)  # fmt: skip
+    for a in range(BLOCK, len(t), BLOCK):
+        b = slice(a, a + BLOCK)
+        mdf.extend(0, [(np.asarray(t[b]), None), *((np.asarray(tr[k][b]), None) for k in names)])
+
+
+def write_mf4(rec: Recording, path: Path) -> None:
+    from asammdf import MDF
+
     mdf = MDF(version=MDF_VERSION)
     try:
-        units = tr.units
-        sigs = [Signal(tr[k], tr["t"], name=k, unit=units[k]) for k in tr.signals if k != "t"]
-        mdf.append(sigs, comment=TOPIC_STATE)
+        _state(mdf, rec.trace)
         _table(mdf, rec.params, PARAM_FIELDS, TOPIC_PARAMS)
         _table(mdf, rec.events, EVENT_FIELDS, TOPIC_EVENTS)
         mdf.header.comment = header_comment(rec.metadata)
