@@ -115,3 +115,24 @@ def test_a_file_without_the_interchange_signals_is_refused_by_name(tmp_path):
                       ("foreign.mf4", "not a readable MF4"), ("foreign.mat", "not a readable MAT")):  # fmt: skip
         with pytest.raises(DataError, match=why):
             load(tmp_path / name)
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mf4", "mat"])
+def test_a_recording_of_many_blocks_comes_out_whole(tmp_path, monkeypatch, fmt):
+    """Spilled and written a block at a time (blocks of 700 and 300 samples here, 2000 in all):
+    every sample where it was, across the blocks' seams."""
+    from stribeck.core.recording import csv_io, mcap_read, mf4_write
+    from stribeck.core.recording.csv_io import read_csv
+
+    monkeypatch.setattr(mcap_read, "SPILL_BLOCK", 700)
+    monkeypatch.setattr(mf4_write, "BLOCK", 300)
+    monkeypatch.setattr(csv_io, "ROWS_AT_ONCE", 300)
+    src = _every_signal(tmp_path)
+    out = tmp_path / f"all.{fmt}"
+    assert export_recording(src, out, fmt) == 2000
+    rec = read_recording(src)
+    if fmt == "csv":
+        back = read_csv(out)
+        assert all(np.allclose(back[k], rec.trace[k], rtol=1e-9, atol=0) for k in rec.trace.signals)
+    else:
+        (check_mf4 if fmt == "mf4" else check_mat)(out, rec)
