@@ -7,12 +7,14 @@ from __future__ import annotations
 import math
 import os
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from stribeck.core.diagnosis.data import moving_mask, prepare
 from stribeck.core.diagnosis.pipeline import diagnose
-from stribeck.core.errors import ParameterError
+from stribeck.core.errors import DataError, ParameterError
 from stribeck.core.recording.record import record
 from stribeck.core.standin.effects import CATALOGUE
 from stribeck.core.standin.scenarios import build_standin, scenario_names
@@ -53,7 +55,13 @@ def test_every_recording_the_rig_makes_gets_a_verdict(drawn):
         tr = record("gap-probe", unit, seed=seed)
     except ParameterError:
         return  # not a rig: the stand-in refuses it, so nothing is recorded
-    doc = diagnose(tr).to_json()
+    try:
+        doc = diagnose(tr).to_json()
+    except DataError as exc:  # the one refusal: a rig that hardly moved says nothing of its friction
+        rec = prepare(tr)
+        moving = int(np.count_nonzero(rec.fit & moving_mask(rec.omega, rec.rate_hz, guard=0)))
+        assert "moving samples to re-identify" in str(exc) and moving < 50, (str(exc), moving)
+        return
     print(scenario, [e.name for e in effects], seed, "->", doc["found"], doc["limits"], flush=True)  # with -s
     assert doc["verdict"]["text"], doc["verdict"]
     assert isinstance(doc["limits"], list)

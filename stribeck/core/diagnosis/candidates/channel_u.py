@@ -70,10 +70,13 @@ def cand_direction_asymmetry(rec, nom, device="cpu"):
         up = np.array([co + off + st + d_st, fv + d_fv])  # F_S+, F_v+
         down = np.array([co - off + st, fv])  # F_S-, F_v-
         fc_up, fc_down = co + off, co - off
-        ratio = float(np.mean([fc_up / fc_down, up[0] / down[0], up[1] / down[1]]) - 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):  # a level fitted at zero has no ratio
+            ratios = np.array([fc_up / fc_down, up[0] / down[0], up[1] / down[1]])
+        finite = ratios[np.isfinite(ratios)]
+        ratio = float(np.mean(finite) - 1.0) if finite.size else math.nan
         return {
             "ratio": abs(ratio) if ratio >= 0 else abs(1.0 / (1.0 + ratio) - 1.0),
-            "direction": 1 if ratio >= 0 else -1,
+            "direction": (1 if ratio >= 0 else -1) if math.isfinite(ratio) else None,
             "F_C_plus_A": float(fc_up),
             "F_C_minus_A": float(fc_down),
             "F_v_plus_A_per_rps": float(up[1]),
