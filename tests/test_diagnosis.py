@@ -255,7 +255,7 @@ def stribeck(*args):
 
 
 @pytest.mark.slow
-def test_bad_recordings_get_a_clear_message_and_exit_2(tmp_path, null_probe):
+def test_bad_recordings_get_a_clear_message_and_exit_2(tmp_path, null_probe, capsys):
     t = np.arange(0, 8, 1e-3)
     ok = "t,u,omega\n" + "\n".join(f"{a},{0.1},{1.0}" for a in t)
     cases = {
@@ -269,10 +269,17 @@ def test_bad_recordings_get_a_clear_message_and_exit_2(tmp_path, null_probe):
         "foreign.csv": "\x89PNG\r\n\x1a\n binary",
         "empty.csv": "",
     }
-    for name, text in cases.items():
-        p = stribeck("diagnose", str(_write(tmp_path / name, text)), "--json")
-        assert p.returncode == 2, (name, p.stdout[:200], p.stderr[-300:])
-        assert "error" in p.stderr and "Traceback" not in p.stderr, (name, p.stderr[-300:])
+    from stribeck.cli import main
+
+    for k, (name, text) in enumerate(cases.items()):
+        path = str(_write(tmp_path / name, text))
+        if k == 0:  # one through a real interpreter; the rest through the same main, in this one
+            p = stribeck("diagnose", path, "--json")
+            code, err = p.returncode, p.stderr
+        else:
+            code, err = main(["diagnose", path, "--json"]), capsys.readouterr().err
+        assert code == 2, (name, err[-300:])
+        assert "error" in err and "Traceback" not in err, (name, err[-300:])
     mcap = write_recording(null_probe, tmp_path / "ok.mcap")
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 3])

@@ -77,7 +77,8 @@ def test_the_command_line_exports_each_format(tmp_path):
 
 @pytest.mark.slow
 def test_a_diagnosis_of_an_export_is_that_of_its_recording(tmp_path):
-    """MF4 and MAT carry what the diagnosis reads, the protocol too: the same document."""
+    """MF4 and MAT carry what the diagnosis reads, the protocol too: the same trace, sample for
+    sample, and (the diagnosis being a function of it) the same document, diagnosed for MF4."""
     from stribeck.core.diagnosis.data import load
     from stribeck.core.diagnosis.pipeline import diagnose
     from stribeck.core.recording.record import record
@@ -85,17 +86,18 @@ def test_a_diagnosis_of_an_export_is_that_of_its_recording(tmp_path):
 
     tr = record("gap-probe", Standin.unit((make_effect("cogging"),), seed=3), seed=3)
     src = write_recording(tr, tmp_path / "probe.mcap")
-    docs = {}
-    for fmt in ("mcap", "mf4", "mat"):
-        path = src
-        if fmt != "mcap":
-            export_recording(src, path := tmp_path / f"probe.{fmt}", fmt)
-        trace = load(path)
+    traces = {"mcap": load(src)}
+    for fmt in ("mf4", "mat"):
+        export_recording(src, tmp_path / f"probe.{fmt}", fmt)
+        traces[fmt] = load(tmp_path / f"probe.{fmt}")
+    for fmt, trace in traces.items():
         assert trace.meta == {"source": "stand-in", "protocol": "gap-probe"}, (fmt, trace.meta)
-        docs[fmt] = diagnose(trace, closed_loop=False).to_json()
-        docs[fmt].pop("elapsed_s")
-    assert docs["mcap"]["top_effect"] == "cogging"
-    assert docs["mf4"] == docs["mcap"] and docs["mat"] == docs["mcap"]
+        assert set(trace.signals) == set(traces["mcap"].signals), fmt
+        assert all(np.array_equal(trace[k], traces["mcap"][k]) for k in trace.signals), fmt
+    docs = {fmt: diagnose(traces[fmt], closed_loop=False).to_json() for fmt in ("mcap", "mf4")}
+    for d in docs.values():
+        d.pop("elapsed_s")
+    assert docs["mcap"]["top_effect"] == "cogging" and docs["mf4"] == docs["mcap"]
 
 
 def test_a_file_without_the_interchange_signals_is_refused_by_name(tmp_path):
