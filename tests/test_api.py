@@ -15,6 +15,7 @@ import pytest
 from serverutil import app_of, running_server, wait_state
 from websockets.sync.client import connect
 
+from stribeck.bench.subprocess_server import serve_process
 from stribeck.core.control import PIDGains
 from stribeck.core.loop import ClosedLoop, LoopConfig
 from stribeck.core.params import GAIN_SETS
@@ -324,8 +325,15 @@ class RawSlowClient:
         return json.loads(payload) if b0 & 0x0F == 1 else None
 
 
-def test_slow_client_beside_ten_normal_ones(srv):
-    base, _ = srv
+def test_slow_client_beside_ten_normal_ones(tmp_path):
+    # the server in a process of its own, as `stribeck serve` runs: in this one it would share
+    # the interpreter lock with the ten clients' threads, and a loaded host made them, not the
+    # slow client, fall behind (6 gaps in 98 frames once, under two xdist workers)
+    with serve_process(folder=tmp_path) as served:
+        _slow_beside_normal(served.base)
+
+
+def _slow_beside_normal(base: str) -> None:
     counts = [0] * 10
     stop = threading.Event()
 
