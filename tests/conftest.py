@@ -1,10 +1,12 @@
 import os
 
+from stribeck.core.proc import MATH_THREAD_VARS, MATH_THREADS  # imports no math library
+
 # One BLAS and OpenMP thread per test process and per process it starts (they inherit the
 # environment): idle OpenBLAS and libgomp threads spin for the CPU, and under two xdist workers
 # they took a third of the CPU from the servers' loops and diagnoses (docs/contributing.md).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+for _var in MATH_THREAD_VARS:
+    os.environ.setdefault(_var, str(MATH_THREADS))
 
 from stribeck.core.numba_cache import use_numba_cache_dir
 

@@ -28,7 +28,8 @@ def die_with_parent() -> None:
 MATH_THREADS = 1
 """BLAS and OpenMP threads per process of the server (the server, the loop, the diagnosis
 worker), of a sweep's workers and of the gap benchmark"""
-_MATH_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+MATH_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""the environment variables the libraries read their thread count from when they load"""
 
 
 def one_math_thread() -> None:
@@ -43,7 +44,7 @@ def one_math_thread() -> None:
 def _limit_math_threads(pid: int) -> None:
     from threadpoolctl import threadpool_limits
 
-    for var in _MATH_THREAD_VARS:
+    for var in MATH_THREAD_VARS:
         os.environ[var] = str(MATH_THREADS)
     threadpool_limits(MATH_THREADS)
     if "torch" in sys.modules:  # torch keeps its own count; never imported for this alone

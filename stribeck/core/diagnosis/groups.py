@@ -20,10 +20,10 @@ ALIKE_SHRINK = 0.1
 
 
 def _correlation(a: np.ndarray, b: np.ndarray) -> float:
-    sa, sb = float(np.std(a)), float(np.std(b))
-    if sa == 0.0 or sb == 0.0:
+    """Pearson's r; 0 where either is constant (a candidate that corrects nothing follows nothing)."""
+    if np.ptp(a) == 0.0 or np.ptp(b) == 0.0:
         return 0.0
-    return float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb))
+    return float(np.corrcoef(a, b)[0, 1])
 
 
 def alike(rec: Recording, base: Baseline, ranking: Ranking, found: list[str]) -> list[dict]:

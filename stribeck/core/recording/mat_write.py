@@ -12,7 +12,7 @@ import numpy as np
 
 from stribeck.core.errors import DataError
 from stribeck.core.recording.mcap_read import Recording
-from stribeck.core.recording.mf4_write import EVENT_FIELDS, PARAM_FIELDS
+from stribeck.core.recording.mf4_write import EVENT_FIELDS, PARAM_FIELDS, as_text
 
 LEVEL5_MAX_BYTES = 2**31 - 1
 """level 5 stores a variable's size in 32 bits: larger ones need v7.3 (HDF5), not written here"""
@@ -42,7 +42,7 @@ def _columns(rows: list[dict], fields: tuple[str, ...]) -> dict:
     cols = {"t": np.array([float(r["t"]) for r in rows]).reshape(-1, 1)}
     for k in fields:
         cells = np.empty((len(rows), 1), dtype=object)
-        cells[:, 0] = [r.get(k) if isinstance(r.get(k), str) else json.dumps(r.get(k)) for r in rows]
+        cells[:, 0] = [as_text(r.get(k)) for r in rows]
         cols[k] = cells
     return cols
 

@@ -20,7 +20,8 @@ PARAM_FIELDS = ("name", "old", "new", "who")
 EVENT_FIELDS = ("kind", "detail")
 
 
-def _text(v) -> str:
+def as_text(v) -> str:
+    """A value as a text cell: text as it is, anything else as compact JSON."""
     return v if isinstance(v, str) else json.dumps(v, separators=(",", ":"))
 
 
@@ -28,7 +29,7 @@ def header_comment(metadata: dict[str, dict]) -> str:
     """The HD block's XML: each metadata record's fields as common properties named
     ``record.field``, values as text (JSON where they are not text)."""
     props = "".join(
-        f"<e name={quoteattr(f'{record}.{key}')}>{escape(_text(value))}</e>"
+        f"<e name={quoteattr(f'{record}.{key}')}>{escape(as_text(value))}</e>"
         for record, fields in metadata.items()
         for key, value in fields.items()
     )
@@ -36,7 +37,7 @@ def header_comment(metadata: dict[str, dict]) -> str:
 
 
 def _strings(rows: list[dict], key: str) -> np.ndarray:
-    return np.array([_text(r.get(key)).encode() for r in rows])
+    return np.array([as_text(r.get(key)).encode() for r in rows])
 
 
 def _table(mdf, rows: list[dict], fields: tuple[str, ...], topic: str) -> None:
