@@ -72,6 +72,8 @@ class LiveInput:
         self._timer: threading.Timer | None = None
         self._in_flight = False
         self._restore = False
+        self._text = self.handle.value  # the field's text as this side last wrote or heard it
+        self._rest = self.slider.value if self.slider is not None else None  # the same for the slider
         self.handle.on_update(self._on_text)
 
     @property
@@ -83,11 +85,14 @@ class LiveInput:
     # --- from the browser --------------------------------------------------------------
     def _on_text(self, e) -> None:
         if e.client is not None:
+            with self._lock:
+                self._text = self.handle.value
             self._wait(QUIET_S, lambda: read_number(self.handle.value), e.client)
 
     def _on_drag(self, e) -> None:
         if e.client is not None:
-            v = float(self.slider.value)
+            with self._lock:
+                v = self._rest = float(self.slider.value)
             self._wait(DRAG_QUIET_S, lambda: Typed(fmt_number(v), value=v), e.client)
 
     def _wait(self, quiet_s: float, read: Callable[[], Typed], client) -> None:
@@ -146,16 +151,19 @@ class LiveInput:
         """The server's value (sync thread): written when it changed (or after a commit or a
         refusal), unless the user's own value is pending. Never on every tick: viser takes
         typed text into the handle before its callback runs, and a write in between would
-        put the old value back over it."""
+        put the old value back over it; text this side has not heard of yet is such a value."""
         with self._lock:
             v = float(v)
             changed = self._server is None or v != self._server
             self._server = v
             if self._timer is not None or self._in_flight or not (changed or self._restore):
                 return
+            if self.handle.value != self._text or (self.slider is not None and self.slider.value != self._rest):
+                return  # a user's text or drag whose callback has not run yet: it commits or refuses it
             self._restore = False
             if read_number(self.handle.value).value != v:
                 self.handle.value = fmt_number(v)
+                self._text = self.handle.value
             if self.slider is not None:
                 self._move_slider(v)
 
@@ -172,6 +180,7 @@ class LiveInput:
             s.min = lo_t
         if s.value != v:
             s.value = v
+            self._rest = s.value  # as viser holds it (it casts to the initial value's type)
         if hi_t < s.max:
             s.max = hi_t
         if lo_t > s.min:
