@@ -22,6 +22,7 @@ nav:
   - The panel: panel.md
   - Commands: cli.md
   - The server and its API: api.md
+  - Foxglove and Lichtblick: foxglove.md
   - TRACE captures and recordings: trace.md
   - The real-rig stand-in: standin.md
   - Sim-to-real gap diagnosis: diagnosis.md

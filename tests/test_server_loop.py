@@ -156,6 +156,7 @@ def test_sigterm_shuts_down_and_frees_the_ports(tmp_path):
             "stribeck.cli",
             "serve",
             "--no-panel",
+            "--no-foxglove",
             "--port",
             str(port),
             "--paramsets",

@@ -43,6 +43,7 @@ def _stopped_clean(rc: int, log: Path, pids: list[int]) -> None:
 def _serve(folder: Path, log: Path) -> tuple[subprocess.Popen, str]:
     port = free_port()
     cmd = [sys.executable, "-m", "stribeck.cli", "serve", "--no-panel", "--port", str(port)]
+    cmd += ["--foxglove-port", str(free_port())]  # its threads must stop with the rest
     cmd += ["--recordings", str(folder / "recordings"), "--paramsets", str(folder / "paramsets")]
     with log.open("w") as err:  # the child keeps its own copy of the descriptor
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)

@@ -17,9 +17,14 @@ import httpx
 import numpy as np
 from websockets.sync.client import connect
 
-from stribeck.bench import procstat
+from stribeck.bench import foxglove_clients, procstat
 from stribeck.bench.subprocess_server import serve_process
 from stribeck.server.realtime import StealClock
+
+WS_CLIENTS = (0, 1, 5, 10)
+"""websocket clients of each phase (0: the baseline)"""
+FOXGLOVE_CLIENTS = (1, 5)
+"""Foxglove clients of each phase, against as many websocket clients"""
 
 TARGETS = {
     "lateness_p99_ms": 2.0,
@@ -120,6 +125,29 @@ def _watchers(url: str, n: int, ready, start, stop, out) -> None:
     stop.wait()
     out.send([(c.frames - f, c.bytes - b) for c, (f, b) in zip(clients, c0, strict=True)])
     _stop(clients)
+
+
+def _fox_phase(srv, n: int, seconds: float) -> dict:
+    """``n`` Foxglove clients, each subscribed to every channel, in a child process, while the
+    NFL tracks: the loop's lateness and the server's CPU, and what each client received."""
+    ctx = mp.get_context("spawn")
+    ready, start, stop = ctx.Event(), ctx.Event(), ctx.Event()
+    back, out = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=foxglove_clients.watch, args=(srv.foxglove, n, ready, start, stop, out), daemon=True)
+    child.start()
+    ready.wait(60)
+    with Probe(srv.base, srv.proc.pid) as probe:
+        start.set()
+        time.sleep(seconds)
+        stop.set()
+        counts = back.recv()
+    child.join(20)
+    return {
+        "foxglove_clients": n,
+        **probe.figures(),
+        "messages_per_s_per_client": float(np.mean([m for m, _ in counts]) / probe.wall_s),
+        "bytes_per_s_per_client": float(np.mean([b for _, b in counts]) / probe.wall_s),
+    }
 
 
 def _phase(srv, n_clients: int, seconds: float, n_commands: int) -> dict:
@@ -253,10 +281,11 @@ def speed_max(base: str, pairs: int = 3, seconds: float = 3.0) -> dict:
 def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int = 500) -> dict:
     """Runs ``stribeck serve`` as its own process (browsers are other processes too) and
     drives it from this one."""
-    with serve_process() as srv:
+    with serve_process(foxglove=True) as srv:
         httpx.post(f"{srv.base}/api/mode", json={"mode": "track", "controller": "nfl"})
         time.sleep(5.0)  # past the start's own work (imports, the first blocks)
-        phases = {f"clients_{n}": _phase(srv, n, seconds, n_commands if n else 0) for n in (0, 1, 10)}
+        phases = {f"clients_{n}": _phase(srv, n, seconds, n_commands if n else 0) for n in WS_CLIENTS}
+        phases |= {f"foxglove_{n}": _fox_phase(srv, n, seconds) for n in FOXGLOVE_CLIENTS}
         with Probe(srv.base, srv.proc.pid) as probe:
             conn = asyncio.run(_connections(srv.base.replace("http", "ws") + "/ws", connections, min(10.0, seconds)))
         phases["connections"] = {**conn, **probe.figures()}
@@ -268,10 +297,13 @@ def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int 
         srv.proc.wait(30)
         shutdown = time.perf_counter() - t0
     base0 = phases["clients_0"]
-    for n in (1, 10):
-        p = phases[f"clients_{n}"]
+    for key, n in [(f"clients_{n}", n) for n in WS_CLIENTS[1:]] + [(f"foxglove_{n}", n) for n in FOXGLOVE_CLIENTS]:
+        p = phases[key]
         p["server_cpu_ms_per_s_per_client"] = (p["server_cpu_ms_per_s"] - base0["server_cpu_ms_per_s"]) / n
         p["lateness_p99_ratio_vs_none"] = p["lateness_p99_ms"] / base0["lateness_p99_ms"]
+    for n in FOXGLOVE_CLIENTS:
+        p = phases[f"foxglove_{n}"]
+        p["lateness_p99_ratio_vs_ws"] = p["lateness_p99_ms"] / phases[f"clients_{n}"]["lateness_p99_ms"]
     c10 = phases["clients_10"]
     return {
         **phases,
@@ -327,7 +359,7 @@ def format_bench_server(d: dict) -> str:
         f"process; lateness over every block (targets: p99 < 2 ms, max < 10 ms away from the hypervisor's steal; "
         f"round trip p99 < 20 ms without steal)"
     ]
-    for n in (0, 1, 10):
+    for n in WS_CLIENTS:
         p = d[f"clients_{n}"]
         extra = "baseline"
         if n:
@@ -342,6 +374,15 @@ def format_bench_server(d: dict) -> str:
         lines.append(
             f"  {n:2d} clients ({p['lateness_blocks']} blocks): {_lat(p)}; server CPU "
             f"{p['server_cpu_ms_per_s']:.0f} ms/s; {extra}"
+        )
+    for n in FOXGLOVE_CLIENTS:
+        p = d[f"foxglove_{n}"]
+        lines.append(
+            f"  {n:2d} Foxglove clients, all channels ({p['lateness_blocks']} blocks): {_lat(p)}; server CPU "
+            f"{p['server_cpu_ms_per_s']:.0f} ms/s, {p['server_cpu_ms_per_s_per_client']:.1f} ms/s per client; "
+            f"{p['messages_per_s_per_client']:.0f} messages/s and {p['bytes_per_s_per_client'] / 1e3:.0f} kB/s "
+            f"per client; "
+            f"p99 {p['lateness_p99_ratio_vs_ws']:.2f}x that of {n} websocket clients"
         )
     c = d["connections"]
     lines.append(

@@ -43,11 +43,17 @@ class Served:
     """the panel's URL, if it runs"""
     folder: Path
     """holds recordings/ and paramsets/"""
+    foxglove: str | None = None
+    """the Foxglove server's ws:// URL, if it runs"""
 
 
 @contextlib.contextmanager
 def serve_process(
-    panel: bool = False, folder: Path | None = None, loop: str = "process", env: dict | None = None
+    panel: bool = False,
+    folder: Path | None = None,
+    loop: str = "process",
+    env: dict | None = None,
+    foxglove: bool = False,
 ) -> Iterator[Served]:
     """Start the server (``env``: variables added to its environment), wait until it announces
     its ports, stop it with SIGTERM afterwards. Its log (stderr) goes to ``folder/server.log``."""
@@ -67,12 +73,13 @@ def serve_process(
         str(folder / "paramsets"),
     ]
     cmd += ["--panel-port", str(free_port())] if panel else ["--no-panel"]
+    cmd += ["--foxglove-port", str(free_port())] if foxglove else ["--no-foxglove"]
     cmd += ["--loop", loop]
     log = open(folder / "server.log", "w")  # noqa: SIM115 (closed below, after the process)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, env={**os.environ, **(env or {})})
     try:
-        api = panel_url = None
-        while api is None or (panel and panel_url is None):  # viser prints a banner of its own too
+        api = panel_url = fox_url = None
+        while api is None or (panel and panel_url is None) or (foxglove and fox_url is None):  # viser prints a banner
             line = proc.stdout.readline()
             if not line:
                 raise RuntimeError("the server exited before it announced its ports")
@@ -80,7 +87,9 @@ def serve_process(
                 api = f"http://127.0.0.1:{port}"
             elif line.startswith("stribeck: panel on "):
                 panel_url = line.strip().rsplit(" ", 1)[-1]
-        yield Served(proc, api, panel_url, folder)
+            elif line.startswith("stribeck: Foxglove on "):
+                fox_url = line.strip().rsplit(" ", 1)[-1]
+        yield Served(proc, api, panel_url, folder, fox_url)
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)

@@ -193,6 +193,13 @@ def _serve_commands(add) -> None:
     s.add_argument("--panel-port", type=int, default=8080, help="panel port")
     s.add_argument("--no-panel", action="store_true", help="API only")
     s.add_argument(
+        "--foxglove-port",
+        type=int,
+        default=8765,
+        help="Foxglove WebSocket port (default 8765, the Foxglove app's own): ws://HOST:PORT in Foxglove or Lichtblick",
+    )
+    s.add_argument("--no-foxglove", action="store_true", help="no Foxglove server")
+    s.add_argument(
         "--max-clients",
         type=_positive_int,
         default=64,

@@ -29,6 +29,7 @@ from stribeck.server.api.limits import UPLOAD_BODY_BYTES, BodyLimit
 from stribeck.server.capture.recover import recover_partials
 from stribeck.server.commands import CommandError
 from stribeck.server.config import ServeConfig
+from stribeck.server.foxglove.bridge import FoxgloveBridge
 from stribeck.server.frames import EnvelopeCache
 from stribeck.server.hub import Hub
 from stribeck.server.live import LiveSettings
@@ -82,6 +83,20 @@ async def start_loop(cfg: ServeConfig, hub: Hub) -> LoopThread | LoopProcess:
     return lt
 
 
+def start_foxglove(ctx: ServerContext, cfg: ServeConfig) -> FoxgloveBridge | None:
+    """The Foxglove server, started; None where none is asked for or its port is taken (the
+    rig serves on without it, and says why)."""
+    if cfg.foxglove_port is None:
+        return None
+    bridge = FoxgloveBridge(ctx, asyncio.get_running_loop(), cfg.host, cfg.foxglove_port)
+    try:
+        bridge.start()
+    except Exception as exc:  # foxglove-sdk raises its own error for a port in use
+        print(f"stribeck: no Foxglove server on {cfg.host}:{cfg.foxglove_port}: {exc}", flush=True)
+        return None
+    return bridge
+
+
 @asynccontextmanager
 async def serving(app: FastAPI, cfg: ServeConfig) -> AsyncIterator[None]:
     """The lifespan: start the loop, the diagnosis jobs and the panel; stop them at the end."""
@@ -102,8 +117,10 @@ async def serving(app: FastAPI, cfg: ServeConfig) -> AsyncIterator[None]:
     )
     app.state.ctx = ctx
     app.state.hub, app.state.loop, app.state.panel = hub, lt, None  # for the entry point and the tests
+    app.state.foxglove = None
     if cfg.panel_port is not None and cfg.panel is not None:
         app.state.panel = cfg.panel(lt, hub, cfg, ctx.diagnoses)
+    app.state.foxglove = start_foxglove(ctx, cfg)
     with contextlib.suppress(CommandError, TimeoutError):  # the lateness from here on, not the start's
         await asyncio.wait_for(asyncio.wrap_future(lt.submit(cm.ServingOp(), "server")), 10.0)
     realtime.freeze_heap()  # the server's own full collections would delay frames and pages
@@ -112,6 +129,8 @@ async def serving(app: FastAPI, cfg: ServeConfig) -> AsyncIterator[None]:
         yield
     finally:
         trimmer.cancel()
+        if app.state.foxglove is not None:
+            app.state.foxglove.stop()
         if app.state.panel is not None:
             app.state.panel.stop()
         ctx.diagnoses.shutdown()

@@ -23,6 +23,8 @@ class ServeConfig:
     panel: Callable[..., Any] | None = None
     """builds the panel: ``panel(lt, hub, cfg, diagnoses)`` -> an object with ``stop()``; handed in
     by the entry point (``stribeck.cli``), so the server never imports the page"""
+    foxglove_port: int | None = None
+    """the Foxglove WebSocket server's port (0: any free one); None = none"""
     loop: str = "process"
     """where the loop runs: "process" (a child process: its own interpreter lock) or "thread"
     (in this process: tests that reach into the loop)"""

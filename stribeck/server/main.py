@@ -59,6 +59,9 @@ class Server(uvicorn.Server):
             if panel is not None:
                 host = self.config.host
                 print(f"stribeck: panel on http://{host}:{panel.port}", flush=True)
+            bridge = getattr(self.config.loaded_app, "app", self.config.loaded_app).state.foxglove
+            if bridge is not None:
+                print(f"stribeck: Foxglove on ws://{self.config.host}:{bridge.port}", flush=True)
 
 
 def make_server(cfg: ServeConfig, log_level: str = "warning") -> Server:
@@ -100,6 +103,7 @@ def serve(args, panel=None) -> int:
         recordings=Path(args.recordings),
         paramsets=Path(args.paramsets),
         panel_port=None if args.no_panel else args.panel_port,
+        foxglove_port=None if args.no_foxglove else args.foxglove_port,
         panel=panel,
         max_clients=args.max_clients,
         max_browsers=args.max_browsers,

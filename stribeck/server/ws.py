@@ -15,14 +15,13 @@ import logging
 import math
 from urllib.parse import urlsplit
 
-from fastapi import APIRouter, HTTPException, WebSocket
+from fastapi import APIRouter, WebSocket
 from pydantic import ValidationError
 from starlette.websockets import WebSocketDisconnect
 
-from stribeck.core.errors import StribeckError
 from stribeck.server import commands as cm
 from stribeck.server.api.deps import ClientStats, Ctx, ServerContext, short_error
-from stribeck.server.api.paramsets import stored_set
+from stribeck.server.api.run import RefusedError, run_command
 from stribeck.server.frames import (
     FRAME_SIGNALS,
     Ack,
@@ -154,14 +153,9 @@ class WsClient:
         if not self.can_command:
             return ErrorReply(message.id, "commands need the token (?token=...)")
         try:
-            body = message.body
-            if isinstance(body, cm.LoadParamsetOp):
-                body = cm.ParamsPatch.model_validate(stored_set(self.ctx.sets, body.name))
-            return Ack(message.id, await self.ctx.run(body, source="ws"))
-        except HTTPException as exc:
-            return ErrorReply(message.id, exc.detail)
-        except (StribeckError, ValidationError) as exc:
-            return ErrorReply(message.id, short_error(exc))
+            return Ack(message.id, await run_command(self.ctx, message.body, source="ws"))
+        except RefusedError as exc:
+            return ErrorReply(message.id, str(exc))
 
 
 def origin_ok(ctx: ServerContext, origin: str | None) -> bool:

@@ -158,7 +158,8 @@ class LiveInput:
             self._server = v
             if self._timer is not None or self._in_flight or not (changed or self._restore):
                 return
-            if self.handle.value != self._text or (self.slider is not None and self.slider.value != self._rest):
+            dragged = self.slider is not None and self.slider.value != self._rest
+            if self.handle.value != self._text or dragged:
                 return  # a user's text or drag whose callback has not run yet: it commits or refuses it
             self._restore = False
             if read_number(self.handle.value).value != v:

@@ -10,13 +10,12 @@ import math
 
 import numpy as np
 
+from stribeck.core import geometry as geo
 from stribeck.core.params import NOMINAL_RIG
 from stribeck.web.camera import CameraFraming
 
 STUCK = (220, 70, 60)
 SLIPPING = (60, 170, 90)
-ROD_Y = (-0.03, 0.03)
-ROD_Z = (0.0, 0.05)
 TRIPPED = (201, 42, 42)
 """stribeck.web.safety's banner red"""
 
@@ -37,29 +36,34 @@ class RigScene:
         # and its new page takes no click until that is done (docs/panel.md); a hemisphere fills.
         sc.configure_environment_map(None)
         sc.add_light_hemisphere("/light/fill", sky_color=(255, 255, 255), ground_color=(110, 110, 120), intensity=2.2)
-        half = rig.stroke_m + 0.03
+        half = geo.rod_half_length_m(rig)
         about_x = (math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)  # cylinders lie along x
-        for i, (y, z) in enumerate([(y, z) for y in ROD_Y for z in ROD_Z]):
+        for i, (y, z) in enumerate([(y, z) for y in geo.ROD_Y_M for z in geo.ROD_Z_M]):
             sc.add_cylinder(
-                f"/rig/rod{i}", radius=0.004, height=2 * half, color=(180, 180, 190), position=(0.0, y, z), wxyz=about_x
+                f"/rig/rod{i}",
+                radius=geo.ROD_RADIUS_M,
+                height=2 * half,
+                color=(180, 180, 190),
+                position=(0.0, y, z),
+                wxyz=about_x,
             )
         for sgn in (-1, 1):
             sc.add_box(
                 f"/rig/stop{sgn}",
-                dimensions=(0.01, 0.09, 0.09),
+                dimensions=geo.STOP_SIZE_M,
                 color=(90, 90, 100),
-                position=(sgn * (rig.stroke_m + 0.035), 0.0, 0.025),
+                position=(sgn * geo.stop_x_m(rig), 0.0, geo.CARRIAGE_Z_M),
             )
         self.carriage = sc.add_box(
-            "/rig/carriage", dimensions=(0.05, 0.08, 0.07), color=STUCK, position=(0.0, 0.0, 0.025)
+            "/rig/carriage", dimensions=geo.CARRIAGE_SIZE_M, color=STUCK, position=(0.0, 0.0, geo.CARRIAGE_Z_M)
         )
-        drum_x = -(rig.stroke_m + 0.08)
+        drum_x = geo.drum_x_m(rig)
         self.drum = sc.add_cylinder(
             "/rig/drum",
-            radius=rig.drum_radius_m * 3,
-            height=0.02,
+            radius=rig.drum_radius_m * geo.DRUM_SCALE,
+            height=geo.DRUM_WIDTH_M,
             color=(200, 160, 60),
-            position=(drum_x, 0.0, 0.025),
+            position=(drum_x, 0.0, geo.CARRIAGE_Z_M),
             wxyz=_quat_x(0.0),
         )
         self.drum_mark = sc.add_box(
@@ -70,10 +74,10 @@ class RigScene:
         )
         self.motor = sc.add_cylinder(
             "/rig/motor",
-            radius=0.018,
-            height=0.05,
+            radius=geo.MOTOR_RADIUS_M,
+            height=geo.MOTOR_LENGTH_M,
             color=(60, 90, 160),
-            position=(drum_x, 0.0, -0.03),
+            position=(drum_x, 0.0, geo.MOTOR_Z_M),
             wxyz=_quat_x(0.0),
         )
         self.motor_mark = sc.add_box(
@@ -104,7 +108,7 @@ class RigScene:
             self.trip_haze.visible = tripped
 
     def update(self, x_m: float, theta_rev: float, stuck: bool) -> None:
-        self.carriage.position = (float(x_m), 0.0, 0.025)
+        self.carriage.position = (float(x_m), 0.0, geo.CARRIAGE_Z_M)
         color = STUCK if stuck else SLIPPING
         if color != self._color:  # a message to every browser only when it changes
             self.carriage.color = self._color = color
