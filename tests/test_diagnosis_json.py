@@ -24,8 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "data" / "diagnosis_golden.json"
 REAL = Path(os.environ.get("STRIBECK_REAL_DATA") or ROOT.parent / "shared/data/real")
 SEED = 11
-RTOL = 1e-6
-"""relative tolerance of a float against its golden value (fractions of it)"""
+RTOL = 1e-5
+"""relative tolerance of a float against its golden value (fractions of it): BLAS's kernels
+differ between CPUs, and an AMD EPYC gave scores 1.7e-6 apart from the golden's machine's"""
 ATOL = 1e-12
 """absolute tolerance, for values that are zero up to rounding [their unit]"""
 VOLATILE = ("elapsed_s",)
