@@ -41,6 +41,18 @@ def cpu_s(pids: list[int]) -> float:
     return total
 
 
+def rss_bytes(pids: list[int]) -> int:
+    """The resident memory of these processes [bytes] (processes gone count 0)."""
+    total = 0
+    for pid in pids:
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+        except OSError:
+            continue
+        total += sum(int(line.split()[1]) * 1024 for line in status.splitlines() if line.startswith("VmRSS:"))
+    return total
+
+
 def threads(pids: list[int]) -> dict[tuple[int, int], tuple[str, float, float]]:
     """(pid, tid) -> (thread name, CPU time [s], time runnable but waiting for a CPU [s])."""
     out = {}

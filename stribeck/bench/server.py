@@ -17,7 +17,7 @@ import httpx
 import numpy as np
 from websockets.sync.client import connect
 
-from stribeck.bench import foxglove_clients, procstat
+from stribeck.bench import flood, foxglove_clients, procstat
 from stribeck.bench.subprocess_server import serve_process
 from stribeck.server.realtime import StealClock
 
@@ -82,7 +82,10 @@ class Probe:
         self.cpu_ms_per_s = 1e3 * (procstat.cpu_s(self._pids) - self._c0) / self.wall_s
         st = httpx.get(f"{self.base}/api/state").json()
         self.state = st
-        self.lateness = httpx.get(f"{self.base}/api/loop/lateness", params={"blocks": st["blocks"] - self._b0}).json()
+        answer = httpx.get(f"{self.base}/api/loop/lateness", params={"blocks": st["blocks"] - self._b0})
+        if answer.status_code != 200:
+            raise RuntimeError(f"/api/loop/lateness after {st['blocks'] - self._b0} blocks: {answer.text}")
+        self.lateness = answer.json()
         # the state keeps the last 20 events: the phase's late blocks, where they were not crowded out
         self.late_blocks = [e for e in st["events"] if e["kind"] == "late_block" and e["t_s"] >= self._sim0]
 
@@ -296,6 +299,7 @@ def bench_server(seconds: float = 60.0, n_commands: int = 100, connections: int 
         srv.proc.send_signal(signal.SIGTERM)
         srv.proc.wait(30)
         shutdown = time.perf_counter() - t0
+    phases |= flood.flood_phases(min(30.0, seconds), Probe)
     base0 = phases["clients_0"]
     for key, n in [(f"clients_{n}", n) for n in WS_CLIENTS[1:]] + [(f"foxglove_{n}", n) for n in FOXGLOVE_CLIENTS]:
         p = phases[key]
@@ -384,6 +388,7 @@ def format_bench_server(d: dict) -> str:
             f"per client; "
             f"p99 {p['lateness_p99_ratio_vs_ws']:.2f}x that of {n} websocket clients"
         )
+    lines += [flood.format_flood(d[f"flood_{k}"], _lat(d[f"flood_{k}"])) for k in ("ws", "http")]
     c = d["connections"]
     lines.append(
         f"  {c['attempted']} connections at once: {c['watched']} watched, {c['refused_1013']} closed with 1013, "

@@ -4,6 +4,7 @@ lists the product's commands first and the instruments (``INSTRUMENTS``) apart."
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from stribeck.cli.diagnosis import cmd_diagnose, cmd_gap_benchmark
@@ -13,6 +14,7 @@ from stribeck.cli.recordings import cmd_record, cmd_trace
 from stribeck.cli.serve import cmd_serve
 from stribeck.cli.sweeps import cmd_sweep, cmd_sweep_plot
 from stribeck.core.names import EXPORT_FORMATS, GAP_CASE_KINDS, PROTOCOLS
+from stribeck.server.ratebound import COMMANDS_PER_S
 
 INSTRUMENTS = ("bench", "bench-sweep", "bench-capture", "bench-server", "soak")
 """the benchmark and soak commands (stribeck.bench): listed apart in --help"""
@@ -37,6 +39,13 @@ def _positive_int(text: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f"must be 1 or more, got {n}")
     return n
+
+
+def _positive_float(text: str) -> float:
+    x = float(text)
+    if not (x > 0 and math.isfinite(x)):
+        raise argparse.ArgumentTypeError(f"must be a finite number over 0, got {text}")
+    return x
 
 
 def _kinds(text: str) -> tuple[str, ...]:
@@ -206,6 +215,12 @@ def _serve_commands(add) -> None:
         help="websocket clients at once (default 64); one more is closed with code 1013",
     )
     s.add_argument(
+        "--max-commands-per-s",
+        type=_positive_float,
+        default=COMMANDS_PER_S,
+        help="each client's command rate (default 200/s, bursts of half a second's); past it, 429 or an error",
+    )
+    s.add_argument(
         "--max-browsers",
         type=_positive_int,
         default=8,
@@ -216,7 +231,17 @@ def _serve_commands(add) -> None:
         action="store_true",
         help="start with the 3-D view paused (for browsers without a GPU); the Experiment tab turns it on",
     )
-    s.add_argument("--token", help="commands need this token (or set STRIBECK_TOKEN)")
+    s.add_argument(
+        "--token",
+        help="commands need this token (or set STRIBECK_TOKEN); beyond loopback, without one, the server makes one",
+    )
+    s.add_argument(
+        "--allow-no-token",
+        action="store_true",
+        help="serve beyond loopback without a token: anyone who reaches the ports drives the rig",
+    )
+    s.add_argument("--ssl-certfile", metavar="PEM", help="serve https, wss and Foxglove over TLS with this certificate")
+    s.add_argument("--ssl-keyfile", metavar="PEM", help="the certificate's private key")
     s.add_argument("--recordings", default="recordings", help="folder for captures")
     s.add_argument("--paramsets", default="paramsets", help="folder for saved parameter sets")
     s.add_argument("--speed", choices=("1", "10", "max"), default="1", help="x1, x10 or as fast as possible")

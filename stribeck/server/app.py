@@ -35,6 +35,7 @@ from stribeck.server.hub import Hub
 from stribeck.server.live import LiveSettings
 from stribeck.server.loop.process import LoopProcess
 from stribeck.server.loop.thread import LoopThread
+from stribeck.server.ratebound import RateBound
 from stribeck.server.services.diagnoses import Diagnoses
 from stribeck.server.services.paramsets import ParamSets
 
@@ -114,6 +115,7 @@ async def serving(app: FastAPI, cfg: ServeConfig) -> AsyncIterator[None]:
         store=Store(cfg.recordings),
         cache=EnvelopeCache(),
         clients={},
+        rates=RateBound(cfg.commands_per_s),
     )
     app.state.ctx = ctx
     app.state.hub, app.state.loop, app.state.panel = hub, lt, None  # for the entry point and the tests

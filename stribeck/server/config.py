@@ -7,6 +7,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from stribeck.server.exposure import Tls
+from stribeck.server.ratebound import COMMANDS_PER_S
+
 
 @dataclass
 class ServeConfig:
@@ -15,6 +18,8 @@ class ServeConfig:
     host: str = "127.0.0.1"
     port: int = 8000
     token: str | None = None
+    tls: Tls | None = None
+    """the certificate and key the API, the panel and the Foxglove server serve TLS with; None = plain"""
     speed: str = "1"
     recordings: Path = Path("recordings")
     paramsets: Path = Path("paramsets")
@@ -28,6 +33,8 @@ class ServeConfig:
     loop: str = "process"
     """where the loop runs: "process" (a child process: its own interpreter lock) or "thread"
     (in this process: tests that reach into the loop)"""
+    commands_per_s: float = COMMANDS_PER_S
+    """each client's command rate bound [1/s] (a client: an address and the token it offers)"""
     max_clients: int = 64
     """websocket clients at once; one more is closed with code 1013 (try again later)"""
     max_browsers: int = 8

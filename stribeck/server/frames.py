@@ -148,9 +148,12 @@ class ErrorReply:
 
     id: str | int | None
     detail: Any
+    retry_after_s: float | None = None
+    """where the client sent too fast: how long until it may send again [s]"""
 
     def to_json(self) -> str:
-        return json.dumps({"type": "error", "id": self.id, "detail": self.detail})
+        extra = {} if self.retry_after_s is None else {"retry_after_s": round(self.retry_after_s, 4)}
+        return json.dumps({"type": "error", "id": self.id, "detail": self.detail, **extra})
 
 
 Reply = Ack | ErrorReply

@@ -17,6 +17,7 @@ from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIO
 from stribeck.core.proc import one_math_thread
 from stribeck.server import realtime
 from stribeck.server.app import ServeConfig, create_app
+from stribeck.server.exposure import Door, Tls, door_for, is_loopback
 
 WS_MAX_BYTES = 2 * 1024 * 1024
 """the protocol's limit; messages over the app's own 64 KiB get an error reply below it"""
@@ -44,6 +45,8 @@ class Server(uvicorn.Server):
     exit status 143 or 130 for what is this server's normal way out)."""
 
     announce: str | None = None
+    notices: tuple[str, ...] = ()
+    """lines printed after the ports (the made token, an open door)"""
 
     @contextlib.contextmanager
     def capture_signals(self):
@@ -55,13 +58,33 @@ class Server(uvicorn.Server):
         await super().startup(sockets)
         if self.announce and self.started:
             print(self.announce, flush=True)
-            panel = getattr(self.config.loaded_app, "app", self.config.loaded_app).state.panel
-            if panel is not None:
-                host = self.config.host
-                print(f"stribeck: panel on http://{host}:{panel.port}", flush=True)
-            bridge = getattr(self.config.loaded_app, "app", self.config.loaded_app).state.foxglove
-            if bridge is not None:
-                print(f"stribeck: Foxglove on ws://{self.config.host}:{bridge.port}", flush=True)
+            state = getattr(self.config.loaded_app, "app", self.config.loaded_app).state
+            s, host = "s" if self.config.is_ssl else "", self.config.host
+            if state.panel is not None:
+                print(f"stribeck: panel on http{s}://{host}:{state.panel.port}", flush=True)
+            if state.foxglove is not None:
+                print(f"stribeck: Foxglove on ws{s}://{host}:{state.foxglove.port}", flush=True)
+            for line in self.notices:
+                print(line, flush=True)
+
+
+def announcements(cfg: ServeConfig, door: Door) -> tuple[str, tuple[str, ...]]:
+    """The API's line, and the lines after the ports: the made token with the URLs that carry
+    it (as Jupyter prints), or the warning of a network host without one."""
+    base = f"http{'s' if cfg.tls else ''}://{cfg.host}:{cfg.port}"
+    api = f"stribeck: API on {base}/api (docs: /docs, websocket: /ws)"
+    api += "; commands need the token" if cfg.token else ""
+    if door.made:
+        return api, (
+            f"stribeck: {cfg.host} is not loopback and no token was given, so the server made one: {door.token}",
+            f"stribeck:     API: Authorization: Bearer {door.token}, or as in {base}/api/stop?token={door.token}",
+            f"stribeck:     websocket: {base.replace('http', 'ws', 1)}/ws?token={door.token}",
+            "stribeck:     panel: Experiment > Access; Foxglove: the parameter /session/token",
+        )
+    if not cfg.token and not is_loopback(cfg.host):
+        warning = f"stribeck: WARNING: {cfg.host} is not loopback and no token: anyone who reaches it drives the rig"
+        return api, (warning,)
+    return api, ()
 
 
 def make_server(cfg: ServeConfig, log_level: str = "warning") -> Server:
@@ -78,6 +101,8 @@ def make_server(cfg: ServeConfig, log_level: str = "warning") -> Server:
         ws_per_message_deflate=False,
         lifespan="on",
         timeout_graceful_shutdown=2,
+        ssl_certfile=cfg.tls.certfile if cfg.tls else None,
+        ssl_keyfile=cfg.tls.keyfile if cfg.tls else None,
     )
     return Server(config)
 
@@ -94,11 +119,12 @@ def serve(args, panel=None) -> int:
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     if hasattr(signal, "SIGUSR2"):  # `kill -USR2 PID` starts tracemalloc, then says what it kept
         signal.signal(signal.SIGUSR2, realtime.report_memory_growth)
-    token = args.token or os.environ.get("STRIBECK_TOKEN") or None
+    door = door_for(args.host, args.token or os.environ.get("STRIBECK_TOKEN"), args.allow_no_token)
     cfg = ServeConfig(
         host=args.host,
         port=args.port,
-        token=token,
+        token=door.token,
+        tls=Tls.from_args(args.ssl_certfile, args.ssl_keyfile),
         speed=args.speed,
         recordings=Path(args.recordings),
         paramsets=Path(args.paramsets),
@@ -106,13 +132,12 @@ def serve(args, panel=None) -> int:
         foxglove_port=None if args.no_foxglove else args.foxglove_port,
         panel=panel,
         max_clients=args.max_clients,
+        commands_per_s=args.max_commands_per_s,
         max_browsers=args.max_browsers,
         animate=not args.no_animate,
         loop=args.loop,
     )
     server = make_server(cfg)
-    server.announce = f"stribeck: API on http://{cfg.host}:{cfg.port}/api (docs: /docs, websocket: /ws)" + (
-        "; commands need the token" if token else ""
-    )
+    server.announce, server.notices = announcements(cfg, door)
     server.run()
     return 0 if server.started else 1

@@ -20,8 +20,9 @@ from pydantic import ValidationError
 from starlette.websockets import WebSocketDisconnect
 
 from stribeck.server import commands as cm
-from stribeck.server.api.deps import ClientStats, Ctx, ServerContext, short_error
+from stribeck.server.api.deps import ClientStats, Ctx, ServerContext, rate_key, short_error
 from stribeck.server.api.run import RefusedError, run_command
+from stribeck.server.exposure import is_loopback
 from stribeck.server.frames import (
     FRAME_SIGNALS,
     Ack,
@@ -44,9 +45,9 @@ client whose frames fell behind (a starved event loop) skips to the newest, coun
 CLIENT_QUEUE_FRAMES = 8
 """frames waiting for a slow client; one more drops its oldest (counted in ``dropped_frames``)"""
 CLIENT_QUEUE_REPLIES = 64
-"""replies waiting for a client; a client flooding us with commands loses replies, we don't stall"""
+"""replies waiting for a client; past it, that client's messages are read no further until it
+reads its replies (none is dropped, and the others and the loop go on)"""
 SEND_TIMEOUT_S = 10.0
-LOOPBACK = {"127.0.0.1", "localhost", "::1"}
 
 
 class WsClient:
@@ -58,6 +59,8 @@ class WsClient:
         self.websocket, self.ctx = websocket, ctx
         self.rate_hz, self.names, self.can_command = rate_hz, names, can_command
         self.stats = ClientStats(id=id(websocket), rate_hz=rate_hz, can_command=can_command)
+        self.rate_key: tuple = (id(websocket),)
+        """whose rate bound its commands count against (see :func:`rate_key`)"""
         self.frames: asyncio.Queue[tuple[int, str, str]] = asyncio.Queue(maxsize=CLIENT_QUEUE_FRAMES)
         """(seq, state, signals) as :class:`Frame` takes them; its counters are read when it is sent"""
         self.replies: asyncio.Queue[Reply] = asyncio.Queue(maxsize=CLIENT_QUEUE_REPLIES)
@@ -120,7 +123,7 @@ class WsClient:
                 await asyncio.wait_for(self.websocket.send_text(self._next_text()), SEND_TIMEOUT_S)
 
     def _next_text(self) -> str:
-        """The next message to send: a reply (never dropped while there is room), else the oldest frame."""
+        """The next message to send: a reply (never dropped), else the oldest frame."""
         if not self.replies.empty():
             return self.replies.get_nowait().to_json()
         seq, state, sig = self.frames.get_nowait()
@@ -133,9 +136,14 @@ class WsClient:
             if msg["type"] == "websocket.disconnect":
                 return
             reply = await self.answer(msg.get("text"))
-            if not self.replies.full():
-                self.replies.put_nowait(reply)
-                self.outgoing.set()
+            self.outgoing.set()
+            # a client that does not read its replies is read no further until it does: none is lost
+            await self.replies.put(reply)
+            self.outgoing.set()
+            if isinstance(reply, ErrorReply) and reply.retry_after_s:
+                # past its rate bound, a client is read no further until it may send again: its
+                # flood waits in its own socket, and costs the server nothing meanwhile
+                await asyncio.sleep(reply.retry_after_s)
 
     async def answer(self, text: str | None) -> Reply:
         """The reply to one message: an error, or the ack of the command it carried."""
@@ -152,6 +160,9 @@ class WsClient:
             return ErrorReply(mid, short_error(exc))
         if not self.can_command:
             return ErrorReply(message.id, "commands need the token (?token=...)")
+        wait = 0.0 if isinstance(message.body, cm.StopOp) else self.ctx.rates.wait_s(self.rate_key)
+        if wait > 0:
+            return ErrorReply(message.id, self.ctx.rates.refusal(wait), retry_after_s=wait)
         try:
             return Ack(message.id, await run_command(self.ctx, message.body, source="ws"))
         except RefusedError as exc:
@@ -165,7 +176,7 @@ def origin_ok(ctx: ServerContext, origin: str | None) -> bool:
     if origin in ctx.cfg.allowed_origins:
         return True
     host = urlsplit(origin).hostname or ""
-    return host in LOOPBACK or host == ctx.cfg.host
+    return is_loopback(host) or host == ctx.cfg.host
 
 
 @router.websocket("/ws")
@@ -180,5 +191,7 @@ async def ws(websocket: WebSocket, ctx: Ctx, rate: float = 30.0, token: str | No
         return
     names = tuple(s for s in (signals.split(",") if signals else FRAME_SIGNALS) if s in FRAME_SIGNALS)
     rate = 30.0 if not math.isfinite(rate) else min(60.0, max(1.0, rate))
-    can_command = ctx.authorized(f"Bearer {token}" if token is not None else None)
-    await WsClient(websocket, ctx, rate, names, can_command).serve()
+    header = f"Bearer {token}" if token is not None else None
+    client = WsClient(websocket, ctx, rate, names, ctx.authorized(header))
+    client.rate_key = rate_key(websocket, header)
+    await client.serve()

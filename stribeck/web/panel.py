@@ -22,6 +22,7 @@ from pathlib import Path
 
 import viser
 
+from stribeck.server.exposure import Tls
 from stribeck.server.hub import Hub
 from stribeck.server.realtime import name_thread
 from stribeck.server.services.diagnoses import Diagnoses
@@ -41,6 +42,7 @@ from stribeck.web.tabs.network import NetworkTab
 from stribeck.web.tabs.sets import SetsTab
 from stribeck.web.tabs.sweeps import SweepsTab
 from stribeck.web.tabs.trace import TraceTab
+from stribeck.web.tls import viser_tls
 
 log = logging.getLogger("stribeck.panel")
 
@@ -70,11 +72,13 @@ class Panel:
         rig,
         max_browsers: int = 8,
         animate: bool = True,
+        tls: Tls | None = None,
     ) -> None:
         """``submit(command, source)`` is the loop thread's command path; ``rig`` its
         parameters (read only); at most ``max_browsers`` watch (see :mod:`stribeck.web.browsers`)."""
         self.hub = hub
-        self.server = viser.ViserServer(host=host, port=port, label="stribeck", verbose=False)
+        with viser_tls(tls.server_context() if tls else None):
+            self.server = viser.ViserServer(host=host, port=port, label="stribeck", verbose=False)
         limit_browsers(self.server, max_browsers)
         self.server.gui.configure_theme(dark_mode=False, show_logo=False)
         name_inputs(self.server)
@@ -189,4 +193,5 @@ def make_panel(lt, hub: Hub, cfg, diagnoses: Diagnoses) -> Panel:
         rig=lt.rig,
         max_browsers=cfg.max_browsers,
         animate=cfg.animate,
+        tls=cfg.tls,
     )

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import hmac
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -18,10 +19,11 @@ from pydantic import ValidationError
 from starlette.requests import HTTPConnection
 
 from stribeck.core.recording.store import RECORDING_NAME, NotFoundError, Store
-from stribeck.server.commands import CommandError
+from stribeck.server.commands import CommandError, LoopBusyError
 from stribeck.server.config import ServeConfig
 from stribeck.server.frames import EnvelopeCache
 from stribeck.server.hub import Hub
+from stribeck.server.ratebound import RateBound
 from stribeck.server.services.diagnoses import Diagnoses
 from stribeck.server.services.paramsets import ParamSets
 from stribeck.server.state import LoopState, WsClient
@@ -66,6 +68,8 @@ class ServerContext:
     """frames' envelopes and serialisations, shared by all websocket clients"""
     clients: dict[int, ClientStats]
     """the websocket clients watching now, by id"""
+    rates: RateBound
+    """each client's command rate bound (websocket, HTTP and Foxglove clients)"""
 
     def authorized(self, header: str | None) -> bool:
         """Whether an Authorization header value may command (any, on a server without a token)."""
@@ -98,6 +102,8 @@ class ServerContext:
         try:
             future = self.loop.submit(command, source)
             applied = await asyncio.wait_for(asyncio.wrap_future(future), COMMAND_TIMEOUT_S)
+        except LoopBusyError as exc:
+            raise HTTPException(503, str(exc), headers={"Retry-After": "1"}) from None
         except CommandError as exc:
             raise HTTPException(409, str(exc)) from None
         except TimeoutError:
@@ -124,8 +130,27 @@ Ctx = Annotated[ServerContext, Depends(context)]
 
 
 async def require_token(request: Request, ctx: Ctx) -> None:
-    if not ctx.authorized(request.headers.get("authorization")):
-        raise HTTPException(401, "this server needs a token for commands: Authorization: Bearer <token>")
+    """The token from the Authorization header, or from ``?token=`` (the URL the server prints);
+    then the client's rate bound (an HTTP client is its address and token; a stop is never
+    refused)."""
+    query = request.query_params.get("token")
+    header = request.headers.get("authorization") or (f"Bearer {query}" if query is not None else None)
+    if not ctx.authorized(header):
+        raise HTTPException(401, "this server needs a token for commands: Authorization: Bearer <token>, or ?token=")
+    if request.url.path == STOP_PATH:
+        return
+    wait = ctx.rates.wait_s(rate_key(request, header))
+    if wait > 0:
+        raise HTTPException(429, ctx.rates.refusal(wait), headers={"Retry-After": str(math.ceil(wait))})
+
+
+STOP_PATH = "/api/stop"
+
+
+def rate_key(conn: HTTPConnection, header: str | None) -> tuple:
+    """Who a command's rate bound counts it against: the client's address and the token it
+    offered (the websocket's and HTTP's alike)."""
+    return (conn.client.host if conn.client else None, header)
 
 
 AUTH = [Depends(require_token)]

@@ -19,7 +19,7 @@ from pydantic import Field
 from stribeck.core.experiments.informed import FEED_FORWARD
 from stribeck.core.names import MODES
 from stribeck.core.params import NOMINAL_RIG
-from stribeck.server.commands.base import CommandError, Strict
+from stribeck.server.commands.base import MAX_PENDING_COMMANDS, CommandError, LoopBusyError, Strict
 from stribeck.server.commands.capture import (
     ArmCaptureOp,
     CancelCaptureOp,
@@ -195,6 +195,7 @@ class WsMessage(Strict):
 
 __all__ = [  # what the command path imports from here, the models of the submodules among them
     "I_MAX_A",
+    "MAX_PENDING_COMMANDS",
     "U_REF_LIMIT_A",
     "W1_LIMIT",
     "W2_LIMIT",
@@ -220,6 +221,7 @@ __all__ = [  # what the command path imports from here, the models of the submod
     "LevelTrigger",
     "LimitsPatch",
     "LoadParamsetOp",
+    "LoopBusyError",
     "LuGreGainsPatch",
     "MaskMatrix",
     "ModeOp",

@@ -135,6 +135,7 @@ class FoxgloveBridge(ServerListener):
             services=[self._service(name) for name in SERVICES],
             context=fox,
             message_backlog_size=BACKLOG_MESSAGES,
+            **self._tls(),
         )
         self.port = self.server.port
         self._thread.start()
@@ -144,6 +145,13 @@ class FoxgloveBridge(ServerListener):
         self._thread.join(2.0)
         if self.server is not None:
             self.server.stop()
+
+    def _tls(self) -> dict:
+        tls = self.ctx.cfg.tls
+        if tls is None:
+            return {}
+        cert, key = tls.pem()
+        return {"tls_cert": cert, "tls_key": key}
 
     @staticmethod
     def _schema(name: str, data: bytes) -> Schema:
@@ -182,6 +190,8 @@ class FoxgloveBridge(ServerListener):
         doc = self.ctx.params()
         now = flatten(doc).get(p.name)
         why = None if self._may_command(client.id) else f"setting {p.name} needs the token: set {TOKEN_PARAM} first"
+        if why is None and (wait := self.ctx.rates.wait_s(("foxglove", client.id))) > 0:
+            why = self.ctx.rates.refusal(wait)
         if why is None:
             why = self._apply(p.name, _native(p.get_value()), doc)
         if why is None:
@@ -233,6 +243,8 @@ class FoxgloveBridge(ServerListener):
         """A service call's answer (JSON); an exception is the call's failure, its text the reason."""
         if not self._may_command(req.client_id):
             raise PermissionError(f"{name} needs the token: set the parameter {TOKEN_PARAM} first")
+        if name != "stop" and (wait := self.ctx.rates.wait_s(("foxglove", req.client_id))) > 0:
+            raise RuntimeError(self.ctx.rates.refusal(wait))
         model, make = SERVICES[name]
         try:
             doc = json.loads(req.payload or b"{}")

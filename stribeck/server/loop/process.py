@@ -22,11 +22,11 @@ written from the child (its writer process is the child's child), so they hold e
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
 import functools
 import logging
 import multiprocessing as mp
 import os
+import queue
 import signal
 import sys
 import threading
@@ -37,7 +37,7 @@ from pathlib import Path
 from stribeck.core.params import NOMINAL_RIG
 from stribeck.core.proc import die_with_parent, one_math_thread
 from stribeck.core.trace import Trace
-from stribeck.server.commands import CommandError
+from stribeck.server.commands import MAX_PENDING_COMMANDS, CommandError, LoopBusyError, StopOp
 from stribeck.server.hub import Hub
 from stribeck.server.live import LiveSettings
 from stribeck.server.loop.thread import LoopThread
@@ -262,19 +262,24 @@ class LoopProcess:
             daemon=False,  # it has a child of its own, the capture writer; PR_SET_PDEATHSIG ends it with us
         )
         self._child_ends = (cmd_r, out_w)
-        self._lock = threading.Lock()  # guards _futures, _next, _closed and the command pipe
+        self._lock = threading.Lock()  # guards _futures, _next and _closed
         self._futures: dict[int, cf.Future] = {}
         self._next = 0
         self._closed = False
         self._state: LoopState | None = None  # the latest state, whole: the reader thread's alone
         self._not_shown = 0
         self._reader = threading.Thread(target=self._read, name="stribeck-loop-reader", daemon=True)
+        # the pipe's writer: a loop process that stops reading fills the pipe, and then this
+        # thread waits, not the server's event loop; submit() refuses past MAX_PENDING_COMMANDS
+        self._outbox: queue.SimpleQueue[LoopCommand | LoopStop] = queue.SimpleQueue()
+        self._sender = threading.Thread(target=self._send, name="stribeck-loop-commands", daemon=True)
 
     def start(self) -> None:
         self.process.start()
         for end in self._child_ends:  # the child holds them now; EOF reaches us when it exits
             end.close()
         self._reader.start()
+        self._sender.start()
 
     def is_alive(self) -> bool:
         return self.process.is_alive() and self._reader.is_alive()
@@ -285,26 +290,40 @@ class LoopProcess:
             if self._closed:
                 fut.set_exception(CommandError("the loop is shutting down"))
                 return fut
+            if len(self._futures) >= MAX_PENDING_COMMANDS and not isinstance(command, StopOp):
+                fut.set_exception(LoopBusyError())
+                return fut
             self._next += 1
             self._futures[self._next] = fut
-            try:
-                self._cmd_w.send(LoopCommand(self._next, command, source))
-            except (BrokenPipeError, OSError):
-                self._futures.pop(self._next)
-                fut.set_exception(CommandError("the loop process is not running"))
+            self._outbox.put(LoopCommand(self._next, command, source))
         return fut
+
+    def _send(self) -> None:
+        """The commands to the pipe, in order, until the stop; a broken pipe fails the rest."""
+        while True:
+            item = self._outbox.get()
+            try:
+                self._cmd_w.send(item)
+            except (BrokenPipeError, OSError):
+                self._fail_pending("the loop process is not running")
+                if isinstance(item, LoopStop):
+                    return
+                continue
+            if isinstance(item, LoopStop):
+                return
 
     def shutdown(self, timeout_s: float = 5.0) -> None:
         with self._lock:
             self._closed = True
-            with contextlib.suppress(BrokenPipeError, OSError):
-                self._cmd_w.send(LoopStop())
+            self._outbox.put(LoopStop())
         self.process.join(timeout_s)
         if self.process.is_alive():
             self.process.terminate()
             self.process.join(2)
+        self._sender.join(2)
         self._reader.join(2)
-        self._cmd_w.close()
+        if not self._sender.is_alive():  # else it is still in send(), and the pipe goes with the process
+            self._cmd_w.close()
         self._fail_pending("the loop is shutting down")
 
     # --- the reader thread -------------------------------------------------------------------

@@ -40,7 +40,7 @@ from stribeck.core.trace import Trace
 from stribeck.core.trips import G_ON, G_RUN, caught_trip, guard_settings
 from stribeck.core.warmup import warm_up
 from stribeck.server.capture.engine import CaptureEngine
-from stribeck.server.commands import CommandError
+from stribeck.server.commands import MAX_PENDING_COMMANDS, CommandError, LoopBusyError, StopOp
 from stribeck.server.hub import Hub
 from stribeck.server.live import LiveSettings, settings_doc
 from stribeck.server.loop import dispatch
@@ -122,6 +122,8 @@ class LoopThread(threading.Thread):
         fut: cf.Future = cf.Future()
         if self._stop_event.is_set():
             fut.set_exception(CommandError("the loop is shutting down"))
+        elif self._commands.qsize() >= MAX_PENDING_COMMANDS and not isinstance(command, StopOp):
+            fut.set_exception(LoopBusyError())
         else:
             self._commands.put(Submitted(command, fut, source))
         return fut
