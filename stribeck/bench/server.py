@@ -83,9 +83,7 @@ class Probe:
         st = httpx.get(f"{self.base}/api/state").json()
         self.state = st
         answer = httpx.get(f"{self.base}/api/loop/lateness", params={"blocks": st["blocks"] - self._b0})
-        if answer.status_code != 200:
-            raise RuntimeError(f"/api/loop/lateness after {st['blocks'] - self._b0} blocks: {answer.text}")
-        self.lateness = answer.json()
+        self.lateness = answer.raise_for_status().json()  # 422 where the loop published no block
         # the state keeps the last 20 events: the phase's late blocks, where they were not crowded out
         self.late_blocks = [e for e in st["events"] if e["kind"] == "late_block" and e["t_s"] >= self._sim0]
 
@@ -385,8 +383,7 @@ def format_bench_server(d: dict) -> str:
             f"  {n:2d} Foxglove clients, all channels ({p['lateness_blocks']} blocks): {_lat(p)}; server CPU "
             f"{p['server_cpu_ms_per_s']:.0f} ms/s, {p['server_cpu_ms_per_s_per_client']:.1f} ms/s per client; "
             f"{p['messages_per_s_per_client']:.0f} messages/s and {p['bytes_per_s_per_client'] / 1e3:.0f} kB/s "
-            f"per client; "
-            f"p99 {p['lateness_p99_ratio_vs_ws']:.2f}x that of {n} websocket clients"
+            f"per client; p99 {p['lateness_p99_ratio_vs_ws']:.2f}x that of {n} websocket clients"
         )
     lines += [flood.format_flood(d[f"flood_{k}"], _lat(d[f"flood_{k}"])) for k in ("ws", "http")]
     c = d["connections"]
