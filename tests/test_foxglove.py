@@ -19,6 +19,8 @@ from stribeck.server.foxglove.channels import SIGNAL_STRIDES, event_messages, ne
 from stribeck.server.foxglove.params import flatten, patch_for
 from stribeck.server.live import LiveSettings, settings_doc
 
+pytestmark = pytest.mark.slow  # the module's server and node client: 8-13 s before its first test
+
 CLIENT = Path(__file__).parent / "foxglove_client"
 TOKEN = "s3cret-for-the-test"
 

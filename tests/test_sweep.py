@@ -228,6 +228,7 @@ def test_bad_spec_names_the_field(text, words):
     assert all(w in str(e.value) for w in words), str(e.value)
 
 
+@pytest.mark.slow  # 8.9 s: the command line starts four times
 def test_bad_spec_and_unreachable_scheduler_one_line_error_from_the_cli(tmp_path, example):
     bad = tmp_path / "bad.toml"
     bad.write_text('task = "track"\n[grid]\n"gains.nfl.kw" = [1.0]\n')
