@@ -100,30 +100,10 @@ class FoxgloveBridge(ServerListener):
     # --- life ----------------------------------------------------------------------------
     def start(self) -> None:
         fox = self.fox
-        self.signals = Channel(
-            ch.TOPIC_SIGNALS,
-            message_encoding="json",
-            schema=self._schema("stribeck.Signals", ch.SIGNALS_SCHEMA),
-            context=fox,
-        )
-        self.state = Channel(
-            ch.TOPIC_STATE,
-            message_encoding="json",
-            schema=self._schema("stribeck.RigState", ch.STATE_SCHEMA),
-            context=fox,
-        )
-        self.events = Channel(
-            ch.TOPIC_EVENTS,
-            message_encoding="json",
-            schema=self._schema("stribeck.Event", ch.EVENT_SCHEMA),
-            context=fox,
-        )
-        self.changes = Channel(
-            ch.TOPIC_PARAMS,
-            message_encoding="json",
-            schema=self._schema("stribeck.ParamChange", ch.PARAM_SCHEMA),
-            context=fox,
-        )
+        self.signals = self._channel(ch.TOPIC_SIGNALS, "stribeck.Signals", ch.SIGNALS_SCHEMA)
+        self.state = self._channel(ch.TOPIC_STATE, "stribeck.RigState", ch.STATE_SCHEMA)
+        self.events = self._channel(ch.TOPIC_EVENTS, "stribeck.Event", ch.EVENT_SCHEMA)
+        self.changes = self._channel(ch.TOPIC_PARAMS, "stribeck.ParamChange", ch.PARAM_SCHEMA)
         self.scene = SceneUpdateChannel(ch.TOPIC_SCENE, context=fox)
         self.server = foxglove.start_server(
             name="stribeck",
@@ -153,9 +133,10 @@ class FoxgloveBridge(ServerListener):
         cert, key = tls.pem()
         return {"tls_cert": cert, "tls_key": key}
 
-    @staticmethod
-    def _schema(name: str, data: bytes) -> Schema:
-        return Schema(name=name, encoding="jsonschema", data=data)
+    def _channel(self, topic: str, schema_name: str, schema: bytes) -> Channel:
+        """A JSON channel with its JSON schema, in this server's context."""
+        jsonschema = Schema(name=schema_name, encoding="jsonschema", data=schema)
+        return Channel(topic, message_encoding="json", schema=jsonschema, context=self.fox)
 
     # --- access --------------------------------------------------------------------------
     def _may_command(self, client_id: int) -> bool:
