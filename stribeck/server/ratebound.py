@@ -44,7 +44,7 @@ class RateBound:
         self._buckets: dict[object, Bucket] = {}
         self._lock = threading.Lock()
         self.refused = 0
-        """commands refused so far, for /api/state and the benchmark"""
+        """commands refused so far"""
 
     def wait_s(self, key: object) -> float:
         """0 where ``key``'s command may go now, else the seconds it must wait."""

@@ -54,12 +54,18 @@ class WsClient:
     """One websocket client, accepted; :meth:`serve` runs it until it goes."""
 
     def __init__(
-        self, websocket: WebSocket, ctx: ServerContext, rate_hz: float, names: tuple[str, ...], can_command: bool
+        self,
+        websocket: WebSocket,
+        ctx: ServerContext,
+        rate_hz: float,
+        names: tuple[str, ...],
+        can_command: bool,
+        rate_key: tuple,
     ) -> None:
         self.websocket, self.ctx = websocket, ctx
         self.rate_hz, self.names, self.can_command = rate_hz, names, can_command
         self.stats = ClientStats(id=id(websocket), rate_hz=rate_hz, can_command=can_command)
-        self.rate_key: tuple = (id(websocket),)
+        self.rate_key = rate_key
         """whose rate bound its commands count against (see :func:`rate_key`)"""
         self.frames: asyncio.Queue[tuple[int, str, str]] = asyncio.Queue(maxsize=CLIENT_QUEUE_FRAMES)
         """(seq, state, signals) as :class:`Frame` takes them; its counters are read when it is sent"""
@@ -192,6 +198,4 @@ async def ws(websocket: WebSocket, ctx: Ctx, rate: float = 30.0, token: str | No
     names = tuple(s for s in (signals.split(",") if signals else FRAME_SIGNALS) if s in FRAME_SIGNALS)
     rate = 30.0 if not math.isfinite(rate) else min(60.0, max(1.0, rate))
     header = f"Bearer {token}" if token is not None else None
-    client = WsClient(websocket, ctx, rate, names, ctx.authorized(header))
-    client.rate_key = rate_key(websocket, header)
-    await client.serve()
+    await WsClient(websocket, ctx, rate, names, ctx.authorized(header), rate_key(websocket, header)).serve()
